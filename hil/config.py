@@ -1,0 +1,417 @@
+"""Load and validate the TOML configuration of a leg (or of a one-actuator test stand).
+
+One frozen model per TOML table, validated on load: an unknown key, a wrong type, a missing
+file or an impossible value raises `ConfigError`, whose one-line message names the file, the
+key and what was expected. Units are in the key names (SI). Paths are relative to the file.
+
+The loaded `Config` is plain data; `Config.motor_specs()` turns the joint map and the actuator
+catalogue into the `drivers.motor.MotorSpec`s the bus uses (drivers never read TOML).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "leg.toml"
+G = 9.81  # m/s^2, the one value of g used by planner, controller and emulator
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used. The message is one line: file, key, what is wrong."""
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+def _array_to_tuple(v):
+    """TOML arrays arrive as lists; strict validation of the elements still applies."""
+    return tuple(v) if isinstance(v, list) else v
+
+
+def Array(item):  # noqa: N802 - reads like a type in the tables below
+    return Annotated[tuple[item, ...], BeforeValidator(_array_to_tuple)]
+
+
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegFloat = Annotated[float, Field(ge=0)]
+
+
+# --- actuator catalogue ----------------------------------------------------------------------
+
+class Actuator(_Table):
+    """One actuator model at one firmware version (config/actuators.toml)."""
+
+    description: str = ""
+    protocol: Literal["mit", "odrive"]
+    reply_dlc: Literal[6, 8] = 8
+    p_min_rad: float | None = None
+    p_max_rad: float | None = None
+    v_min_rad_s: float | None = None
+    v_max_rad_s: float | None = None
+    kp_min: float | None = None
+    kp_max: float | None = None
+    kd_min: float | None = None
+    kd_max: float | None = None
+    t_min_Nm: float | None = None
+    t_max_Nm: float | None = None
+    internal_gear_ratio: PositiveFloat = 1.0
+    torque_constant_Nm_per_A: PositiveFloat
+    peak_torque_Nm: PositiveFloat
+    continuous_torque_Nm: PositiveFloat
+    rotor_inertia_kg_m2: NonNegFloat = 0.0
+
+    @model_validator(mode="after")
+    def _ranges(self) -> "Actuator":
+        names = ("p", "v", "kp", "kd", "t")
+        suffix = {"p": "_rad", "v": "_rad_s", "kp": "", "kd": "", "t": "_Nm"}
+        for n in names:
+            lo_key, hi_key = f"{n}_min{suffix[n]}", f"{n}_max{suffix[n]}"
+            lo, hi = getattr(self, lo_key), getattr(self, hi_key)
+            if self.protocol == "mit" and (lo is None or hi is None):
+                raise ValueError(f"{lo_key} and {hi_key} are required for protocol 'mit'")
+            if lo is not None and hi is not None and not lo < hi:
+                raise ValueError(f"{lo_key} ({lo}) must be less than {hi_key} ({hi})")
+        return self
+
+
+# --- the leg ---------------------------------------------------------------------------------
+
+class Robot(_Table):
+    urdf: str
+    actuators: str = "actuators.toml"
+    body_joint: str | None = None      # None: a test stand with no floating body
+    foot_frame: str | None = None      # None: no ground contact
+    locked_joints: Array(str) = ()
+    flywheel_kg_m2: NonNegFloat = 0.0  # test stands: extra inertia on the output shaft
+
+
+class Bus(_Table):
+    interface: str = "socketcan"
+    bitrate: Annotated[int, Field(gt=0)] = 1_000_000
+
+
+class Joint(_Table):
+    name: str
+    channel: str
+    motor_id: Annotated[int, Field(ge=0, le=0x7FF)]
+    actuator: str
+    gear_ratio: PositiveFloat = 1.0
+    direction: Literal[1, -1] = 1
+    zero_offset_rad: float = 0.0
+    q_min_rad: float
+    q_max_rad: float
+    qdot_max_rad_s: PositiveFloat
+    tau_max_Nm: PositiveFloat
+    kp_max_Nm_per_rad: NonNegFloat
+    kd_max_Nm_s_per_rad: NonNegFloat
+    damping_kd_Nm_s_per_rad: NonNegFloat
+    master_id: Annotated[int, Field(ge=0, le=0x7FF)] = 0
+
+    @model_validator(mode="after")
+    def _limits(self) -> "Joint":
+        if not self.q_min_rad < self.q_max_rad:
+            raise ValueError(f"q_min_rad ({self.q_min_rad}) must be less than q_max_rad ({self.q_max_rad})")
+        if self.damping_kd_Nm_s_per_rad > self.kd_max_Nm_s_per_rad:
+            raise ValueError("damping_kd_Nm_s_per_rad must not exceed kd_max_Nm_s_per_rad")
+        return self
+
+
+class Control(_Table):
+    rate_Hz: PositiveFloat = 1000.0
+    reply_timeout_s: PositiveFloat = 0.0008
+    watchdog_cycles: Annotated[int, Field(ge=1)] = 10
+    max_overrun_cycles: Annotated[int, Field(ge=1)] = 20
+
+    @model_validator(mode="after")
+    def _timeout(self) -> "Control":
+        if self.reply_timeout_s >= 1.0 / self.rate_Hz:
+            raise ValueError(f"reply_timeout_s ({self.reply_timeout_s}) must be shorter than the period 1/rate_Hz")
+        return self
+
+
+Pair = Annotated[tuple[float, float], BeforeValidator(_array_to_tuple)]
+
+
+class Impedance(_Table):
+    K_p_N_per_m: Pair = (4000.0, 8000.0)
+    K_d_N_s_per_m: Pair = (300.0, 600.0)
+
+
+class JointControl(_Table):
+    k_pr: Annotated[float, Field(ge=0, le=5)] = 0.3
+    k_pq_Nm_per_rad: Array(float) = ()
+    k_dq_Nm_s_per_rad: Array(float) = ()
+    torque_mode: bool = False
+
+
+class Stiff(_Table):
+    k_pq_Nm_per_rad: Array(float) = ()
+    k_dq_Nm_s_per_rad: Array(float) = ()
+
+
+class Kalman(_Table):
+    tau_process_noise_Nm2_s3: PositiveFloat = 2.0e6
+    tau_measurement_noise_Nm: PositiveFloat = 6.0
+
+
+Duration = Union[PositiveFloat, Literal["auto"]]
+
+
+class Hop(_Table):
+    h0_m: PositiveFloat = 0.68
+    h1_m: PositiveFloat = 0.46
+    h2_m: PositiveFloat = 0.90
+    v1_m_s: PositiveFloat = 2.0
+    landing_a0_m_s2: float = G
+    order: Annotated[int, Field(ge=5, le=11)] = 5
+    descent_s: Duration = "auto"
+    push_s: Duration = "auto"
+    landing_s: Duration = "auto"
+    stand_s: NonNegFloat = 0.5
+    hops: Annotated[int, Field(ge=1)] = 1
+
+    @model_validator(mode="after")
+    def _heights(self) -> "Hop":
+        if not self.h1_m < self.h0_m:
+            raise ValueError(f"h1_m ({self.h1_m}) must be below h0_m ({self.h0_m}): P2 is the lowest point")
+        if not self.h0_m < self.h2_m:
+            raise ValueError(f"h2_m ({self.h2_m}) must be above h0_m ({self.h0_m}): take-off extends the leg")
+        return self
+
+
+class Emulator(_Table):
+    physics_dt_s: Annotated[float, Field(gt=0, le=0.001)] = 0.0002
+    ground_stiffness_N_per_m: PositiveFloat = 1.0e5
+    ground_damping_N_s_per_m: NonNegFloat = 2000.0
+    ground_friction_mu: NonNegFloat = 0.8
+    ground_viscous_N_s_per_m: NonNegFloat = 500.0
+    current_lag_s: NonNegFloat = 0.0004
+    gear_friction_Nm: NonNegFloat = 2.0
+    gear_viscous_Nm_s_per_rad: NonNegFloat = 0.5
+    torque_noise_Nm: NonNegFloat = 4.0
+    torque_bias_Nm: float = 1.5
+    command_timeout_s: NonNegFloat = 0.0
+    ambient_C: float = 25.0
+    thermal_resistance_C_per_W: PositiveFloat = 1.2
+    thermal_time_constant_s: PositiveFloat = 60.0
+    winding_resistance_ohm: PositiveFloat = 0.08
+    max_temperature_C: PositiveFloat = 95.0
+    max_current_A: PositiveFloat = 120.0
+    seed: int = 1
+
+
+class _File(_Table):
+    robot: Robot
+    bus: Bus = Bus()
+    joints: Array(Joint)
+    control: Control = Control()
+    impedance: Impedance = Impedance()
+    joint_control: JointControl = JointControl()
+    stiff: Stiff = Stiff()
+    kalman: Kalman = Kalman()
+    hop: Hop = Hop()
+    emulator: Emulator = Emulator()
+
+    @field_validator("joints")
+    @classmethod
+    def _some_joints(cls, v: tuple[Joint, ...]) -> tuple[Joint, ...]:
+        if not v:
+            raise ValueError("at least one [[joints]] entry is required")
+        return v
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated configuration: the tables of the file, the catalogue, and resolved paths."""
+
+    path: Path
+    robot: Robot
+    bus: Bus
+    joints: tuple[Joint, ...]
+    control: Control
+    impedance: Impedance
+    joint_control: JointControl
+    stiff: Stiff
+    kalman: Kalman
+    hop: Hop
+    emulator: Emulator
+    actuators: dict[str, Actuator]
+    urdf_path: Path
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(j.channel for j in self.joints))
+
+    def actuator(self, joint: Joint) -> Actuator:
+        return self.actuators[joint.actuator]
+
+    def motor_specs(self, channel_map: dict[str, str] | None = None) -> list:
+        """The joint map as `drivers.motor.MotorSpec`s, in joint order.
+
+        `channel_map` renames buses (e.g. {"can0": "vcan0"}) so one config runs a real leg or an
+        emulated one; a single `-c CHANNEL` maps every bus of a one-bus leg onto it.
+        """
+        from drivers.motor import JointLimits, MotorSpec
+        from drivers.protocols.mit import MitRanges
+
+        specs = []
+        for j in self.joints:
+            a = self.actuator(j)
+            ranges = None
+            if a.protocol == "mit":
+                ranges = MitRanges(a.p_min_rad, a.p_max_rad, a.v_min_rad_s, a.v_max_rad_s,
+                                   a.kp_min, a.kp_max, a.kd_min, a.kd_max, a.t_min_Nm, a.t_max_Nm)
+            limits = JointLimits(
+                q_min_rad=j.q_min_rad, q_max_rad=j.q_max_rad, qdot_max_rad_s=j.qdot_max_rad_s,
+                tau_max_Nm=j.tau_max_Nm, kp_max_Nm_per_rad=j.kp_max_Nm_per_rad,
+                kd_max_Nm_s_per_rad=j.kd_max_Nm_s_per_rad)
+            channel = (channel_map or {}).get(j.channel, j.channel)
+            specs.append(MotorSpec(
+                joint=j.name, channel=channel, protocol=a.protocol, motor_id=j.motor_id,
+                gear_ratio=j.gear_ratio, direction=j.direction, zero_offset_rad=j.zero_offset_rad,
+                mit_ranges=ranges, reply_dlc=a.reply_dlc, master_id=j.master_id,
+                limits=limits, damping_kd_Nm_s_per_rad=j.damping_kd_Nm_s_per_rad))
+        return specs
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+def _loc(loc: tuple) -> str:
+    """Pydantic's error location as a TOML key path: joints[1].q_min_rad, [hop].h1_m."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("function-after", "tagged-union", "literal", "float", "constrained-float"):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _one_line(path: Path, err: ValidationError) -> str:
+    errors = err.errors(include_url=False)
+    e = errors[0]
+    loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and ("[" in p or p in ("float", "int", "str", "literal['auto']", "constrained-float"))))
+    msg = e["msg"].removeprefix("Value error, ")
+    if e["type"] == "extra_forbidden":
+        msg = "unknown key"
+    got = ""
+    if e["type"] not in ("missing", "extra_forbidden") and "input" in e and not isinstance(e["input"], dict):
+        got = f" (got {e['input']!r})"
+    more = f" [and {len(errors) - 1} more]" if len(errors) > 1 else ""
+    return f"{path}: {_loc(loc)}: {msg}{got}{more}"
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, expected a TOML file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: invalid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text: {e.reason}") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
+
+
+def _load_catalogue(path: Path) -> dict[str, Actuator]:
+    raw = _read_toml(path)
+    out: dict[str, Actuator] = {}
+    for name, table in raw.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: {name}: expected a table [\"{name}\"] describing an actuator")
+        try:
+            out[name] = Actuator(**table)
+        except ValidationError as e:
+            raise ConfigError(_one_line(path, e).replace(f"{path}: ", f"{path}: [\"{name}\"].", 1)) from None
+        except TypeError as e:
+            raise ConfigError(f"{path}: [\"{name}\"]: {e}") from None
+    return out
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Load, validate and cross-check a config file. Raises ConfigError (one line) on any problem."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    raw = _read_toml(path)
+    try:
+        f = _File(**raw)
+    except ValidationError as e:
+        raise ConfigError(_one_line(path, e)) from None
+    except TypeError as e:  # a key that is not a valid identifier for the model
+        raise ConfigError(f"{path}: {e}") from None
+
+    base = path.resolve().parent
+    urdf_path = base / f.robot.urdf
+    if not urdf_path.is_file():
+        raise ConfigError(f"{path}: robot.urdf: file not found: {urdf_path}")
+    cat_path = base / f.robot.actuators
+    if not cat_path.is_file():
+        raise ConfigError(f"{path}: robot.actuators: file not found: {cat_path}")
+    actuators = _load_catalogue(cat_path)
+
+    seen: dict[tuple[str, int], str] = {}
+    for i, j in enumerate(f.joints):
+        key = f"joints[{i}]"
+        if j.actuator not in actuators:
+            known = ", ".join(sorted(actuators))
+            raise ConfigError(f"{path}: {key}.actuator: unknown actuator {j.actuator!r} (catalogue {cat_path.name} has: {known})")
+        if (j.channel, j.motor_id) in seen:
+            raise ConfigError(f"{path}: {key}.motor_id: ID {j.motor_id} on {j.channel} is already used by joint {seen[(j.channel, j.motor_id)]!r}")
+        seen[(j.channel, j.motor_id)] = j.name
+        if j.motor_id == j.master_id:
+            raise ConfigError(f"{path}: {key}.motor_id: {j.motor_id} equals the master (reply) ID")
+        a = actuators[j.actuator]
+        joint_tau_range = a.peak_torque_Nm * j.gear_ratio
+        if a.protocol == "mit":
+            joint_tau_range = max(abs(a.t_min_Nm), abs(a.t_max_Nm)) * j.gear_ratio
+        if j.tau_max_Nm > joint_tau_range + 1e-9:
+            raise ConfigError(f"{path}: {key}.tau_max_Nm: {j.tau_max_Nm} exceeds what actuator {j.actuator!r} can command at this joint ({joint_tau_range:g} N*m)")
+    n = len(f.joints)
+    for table, key in (("joint_control", "k_pq_Nm_per_rad"), ("joint_control", "k_dq_Nm_s_per_rad"),
+                       ("stiff", "k_pq_Nm_per_rad"), ("stiff", "k_dq_Nm_s_per_rad")):
+        v = getattr(getattr(f, table), key)
+        if v and len(v) != n:
+            raise ConfigError(f"{path}: {table}.{key}: expected {n} values (one per joint), got {len(v)}")
+        if any(not math.isfinite(x) or x < 0 for x in v):
+            raise ConfigError(f"{path}: {table}.{key}: gains must be finite and >= 0, got {list(v)}")
+
+    cfg = Config(path=path, robot=f.robot, bus=f.bus, joints=f.joints, control=f.control,
+                 impedance=f.impedance, joint_control=f.joint_control, stiff=f.stiff,
+                 kalman=f.kalman, hop=f.hop, emulator=f.emulator, actuators=actuators,
+                 urdf_path=urdf_path)
+    _check_against_model(cfg)
+    return cfg
+
+
+def _check_against_model(cfg: Config) -> None:
+    """Cross-checks that need the URDF: joint names exist, the hop fits the leg's reach."""
+    from hil.model import ModelError, load_model
+
+    try:
+        model = load_model(cfg)
+    except ModelError as e:
+        raise ConfigError(f"{cfg.path}: {e}") from None
+    if model.has_foot:
+        reach = model.reach_m
+        if cfg.hop.h2_m >= reach:
+            raise ConfigError(f"{cfg.path}: hop.h2_m: {cfg.hop.h2_m} m is beyond the leg's reach ({reach:.3f} m, thigh + shank)")
+        for i, j in enumerate(cfg.joints):
+            lo, hi = model.urdf_limits_rad(j.name)
+            if j.q_min_rad < lo - 1e-9 or j.q_max_rad > hi + 1e-9:
+                raise ConfigError(f"{cfg.path}: joints[{i}]: soft limits [{j.q_min_rad}, {j.q_max_rad}] rad lie outside the URDF's hard limits [{lo}, {hi}] of {j.name!r}")
