@@ -297,10 +297,10 @@ def _loc(loc: tuple) -> str:
             continue
         else:
             out += ("." if out else "") + str(part)
-    return out or "(top level)"
+    return out
 
 
-def _one_line(path: Path, err: ValidationError) -> str:
+def _one_line(path: Path, err: ValidationError, prefix: str = "") -> str:
     errors = err.errors(include_url=False)
     e = errors[0]
     loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and ("[" in p or p in ("float", "int", "str", "literal['auto']", "constrained-float"))))
@@ -311,7 +311,9 @@ def _one_line(path: Path, err: ValidationError) -> str:
     if e["type"] not in ("missing", "extra_forbidden") and "input" in e and not isinstance(e["input"], dict):
         got = f" (got {e['input']!r})"
     more = f" [and {len(errors) - 1} more]" if len(errors) > 1 else ""
-    return f"{path}: {_loc(loc)}: {msg}{got}{more}"
+    where = _loc(loc) if loc else ""
+    where = ".".join(x for x in (prefix, where) if x) or "(top level)"
+    return f"{path}: {where}: {msg}{got}{more}"
 
 
 def _read_toml(path: Path) -> dict:
@@ -339,7 +341,7 @@ def _load_catalogue(path: Path) -> dict[str, Actuator]:
         try:
             out[name] = Actuator(**table)
         except ValidationError as e:
-            raise ConfigError(_one_line(path, e).replace(f"{path}: ", f"{path}: [\"{name}\"].", 1)) from None
+            raise ConfigError(_one_line(path, e, prefix=f'["{name}"]')) from None
         except TypeError as e:
             raise ConfigError(f"{path}: [\"{name}\"]: {e}") from None
     return out

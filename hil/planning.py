@@ -231,6 +231,12 @@ class Trajectory:
                 j3 += cj * j * (j - 1) * (j - 2) * powers[j - 3]
         return z, v / T, a / T ** 2, j3 / T ** 3
 
+    def segment(self, i: int) -> "Trajectory":
+        """Segment i alone (same coefficients), starting at its own start time."""
+        t0 = self.t0 + sum(self.durations[:i])
+        return Trajectory(durations=(self.durations[i],), coeffs=self.coeffs[i:i + 1], t0=t0,
+                          knots=self.knots[i:i + 2])
+
     def jerk_cost(self) -> float:
         """f(p) of eq. 4: summed integral of squared jerk (m^2/s^5)."""
         Q = _jerk_gram(self.order)

@@ -1,0 +1,87 @@
+"""The `hil` command: one subcommand per job, python-can style bus arguments shared by all.
+
+Each subcommand lives in its own module that exposes `register(subparsers, common)`: it adds
+its parser (with `parents=[common]` when it talks to a bus) and sets `func=run(args) -> int`.
+`main(argv)` parses a list (tests pass argv lists), runs the function, and turns the package's
+own errors into a one-line message and a non-zero exit status: no tracebacks for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import importlib
+import sys
+from typing import Sequence
+
+# Modules that register subcommands, in the order `hil --help` lists them.
+SUBCOMMAND_MODULES = (
+    "hil.commands.plan",
+    "hil.commands.demo",
+    "hil.commands.hop",
+    "hil.commands.plot",
+    "sim_backend.cli",
+    "hil.diag.commands",
+    "hil.commands.bench",
+)
+
+
+def bus_arguments() -> argparse.ArgumentParser:
+    """The shared argument group: -i/--interface, -c/--channel, -b/--bitrate, --config, --json."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("bus")
+    g.add_argument("-i", "--interface", metavar="NAME", default=None,
+                   help="python-can interface (socketcan, virtual, pcan, slcan, gs_usb, ...); "
+                        "default: the config's bus.interface")
+    g.add_argument("-c", "--channel", metavar="CHANNEL", default=None,
+                   help="CAN channel (can0, vcan0, ...); replaces the config's channel of a one-bus "
+                        "leg, or use OLD=NEW (repeatable) to rename buses")
+    g.add_argument("-b", "--bitrate", metavar="BIT/S", type=int, default=None,
+                   help="bitrate for interfaces that set it (default: the config's bus.bitrate)")
+    p.add_argument("--config", metavar="FILE", default=None, help="leg config TOML (default: config/leg.toml)")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hil", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    common = bus_arguments()
+    for name in SUBCOMMAND_MODULES:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name and name.startswith(e.name):
+                continue  # a subcommand module not present in this build
+            raise
+        mod.register(sub, common)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from hil.errors import one_line_error
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if not argv:
+        parser.print_help(sys.stderr)
+        return errno.EINVAL
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return errno.EINVAL
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("hil: interrupted", file=sys.stderr)
+        return 130
+    except BaseException as e:  # noqa: BLE001 - turned into one line when it is ours
+        msg = one_line_error(e)
+        if msg is None:
+            raise
+        print(f"hil {args.command}: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

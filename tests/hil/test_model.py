@@ -1,0 +1,64 @@
+"""Kinematics closed forms against Pinocchio, and the planned take-off's joint torques."""
+
+import numpy as np
+import pytest
+
+from hil.config import load_config
+from hil.hop_plan import HopParams, plan_hop
+from hil.model import ReachError, load_model
+
+
+@pytest.fixture(scope="module")
+def leg():
+    return load_model(load_config())
+
+
+def test_default_leg(leg):
+    assert leg.joint_names == ("hip_pitch", "knee")
+    assert (leg.l1_m, leg.l2_m) == pytest.approx((0.5, 0.5))
+    assert leg.mass_kg == pytest.approx(97.0)
+
+
+def test_closed_forms_match_pinocchio(leg):
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform([-1.5, 0.1], [0.5, 2.6])
+        assert leg.foot_position(q) == pytest.approx(leg.foot_position_pin(q), abs=1e-12)
+        assert leg.foot_jacobian(q) == pytest.approx(leg.foot_jacobian_pin(q), abs=1e-12)
+
+
+def test_inverse_kinematics_round_trip_and_reach(leg):
+    for P in ([0.0, -0.68], [0.1, -0.5], [-0.2, -0.9]):
+        q = leg.inverse_kinematics(np.array(P))
+        assert q[1] > 0  # knee bent forward
+        assert leg.foot_position(q) == pytest.approx(P, abs=1e-12)
+    q = leg.inverse_kinematics(np.array([0.0, -0.68]))
+    assert q[0] == pytest.approx(-q[1] / 2)  # foot under the hip
+    with pytest.raises(ReachError, match="out of reach"):
+        leg.inverse_kinematics(np.array([0.0, -1.01]))
+
+
+def test_static_stance_matches_minus_JT_F(leg):
+    """DESIGN.md eq. 11: tau_d = -J^T F with F the ground reaction the leg must produce."""
+    q = leg.inverse_kinematics(np.array([0.0, -0.68]))
+    tau_id = leg.stance_torques(np.array([0.68]), np.array([0.0]), np.array([0.0]))[0]
+    # With the whole mass as m in eq. 11 the sign and size agree; the links' own weight acts
+    # partly below the knee, hence the 2 %.
+    F = np.array([0.0, leg.mass_kg * 9.81])
+    tau = -leg.foot_jacobian(q).T @ F
+    assert tau_id[1] == pytest.approx(tau[1], rel=0.02)
+    assert tau[1] < 0  # the knee extends against the body's weight
+
+
+def test_planned_takeoff_torques_match_the_paper(leg):
+    plan = plan_hop(HopParams.from_config(load_config().hop))
+    t = np.arange(plan.takeoff.t0, plan.takeoff.t_end, 0.001)
+    tau = leg.stance_torques(*(plan.takeoff.evaluate(t, r) for r in range(3)))
+    knee, hip = np.max(np.abs(tau[:, 1])), np.max(np.abs(tau[:, 0]))
+    assert knee == pytest.approx(680.0, rel=0.10)
+    assert hip < knee / 10
+
+
+def test_gravity_torques_of_a_hanging_leg_are_zero_when_straight(leg):
+    assert leg.gravity_torques(np.array([0.0, 0.0])) == pytest.approx([0.0, 0.0], abs=1e-9)
+    assert abs(leg.gravity_torques(np.array([0.5, 0.0]))[0]) > 1.0
