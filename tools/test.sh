@@ -1,0 +1,161 @@
+#!/usr/bin/env bash
+# The test command: runs both layers of the test suite.
+#
+#   bash tools/test.sh [PYTEST-ARGS...]        e.g. bash tools/test.sh -k filter -x
+#
+# 1. host layer:  pytest -m "not vcan" tests   (no kernel CAN needed)
+# 2. vcan layer:  pytest -m vcan tests         on a SocketCAN vcan0: the host's own when its kernel
+#                 has CAN (created with tools/vcan/setup-vcan.sh when root), otherwise inside
+#                 user-mode Linux (tools/vcan/uml-run), booted once for the whole layer.
+#
+# Sets itself up on a fresh clone: creates .venv (pip install -e '.[test]') and, as root on
+# Debian, apt-installs what the vcan layer needs (tools/vcan/install-deps.sh).
+#
+# Environment:
+#   HIL_REQUIRE_VCAN=1   a vcan0 that cannot be had is an error (CI sets it), not a skip
+#   HIL_VCAN_MODE=auto   auto | host (the host's vcan0 only) | uml (always inside UML) | none
+#   HIL_TEST_LAYERS="host vcan"   the layers to run
+#   HIL_UML_MEM, HIL_UML_BOOT_TIMEOUT, HIL_UML_TIMEOUT, HIL_UML_VERBOSE: see tools/vcan/uml-run
+# Exit status: 0 when every layer run passed; otherwise the first failing layer's pytest status
+# (uml-run's 125: the guest never reported one; 3: set-up failed).
+set -uo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.." || exit 3
+ROOT=$PWD
+PY=$ROOT/.venv/bin/python
+require=${HIL_REQUIRE_VCAN:-0}
+mode=${HIL_VCAN_MODE:-auto}
+layers=${HIL_TEST_LAYERS:-host vcan}
+is_root=0; [ "$(id -u)" -eq 0 ] && is_root=1
+
+say() { printf '\n==== tools/test.sh: %s ====\n' "$*"; }
+die() { printf 'tools/test.sh: ERROR: %s\n' "$*" >&2; exit 3; }
+now() { date +%s.%N; }
+secs() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
+
+# ---- the virtual environment ---------------------------------------------------------------
+ensure_venv() {
+    if [ ! -x "$PY" ]; then
+        say "creating .venv"
+        local base=${HIL_PYTHON:-python3}
+        if ! "$base" -m venv .venv; then
+            if [ "$is_root" = 1 ] && command -v apt-get >/dev/null; then
+                rm -rf .venv
+                DEBIAN_FRONTEND=noninteractive apt-get update -qq &&
+                    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv </dev/null ||
+                    die "cannot install python3-venv"
+                "$base" -m venv .venv || die "python3 -m venv failed"
+            else
+                die "python3 -m venv failed (install python3-venv)"
+            fi
+        fi
+    fi
+    # Reinstall when pyproject.toml changed or the package is not importable from this tree.
+    local stamp=.venv/.hil-install-stamp want
+    want="$(sha256sum pyproject.toml | cut -c1-64) $ROOT"
+    if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] ||
+        ! "$PY" -c 'import hil, can, pytest' >/dev/null 2>&1; then
+        say "pip install -e '.[test]'"
+        "$PY" -m pip install -q -e '.[test]' </dev/null || die "pip install -e '.[test]' failed"
+        echo "$want" >"$stamp"
+    fi
+}
+
+# ---- where vcan0 comes from ----------------------------------------------------------------
+vcan_up() { ip link show vcan0 2>/dev/null | grep -q '[<,]UP[,>]'; }
+
+choose_mode() {
+    case "$mode" in
+        auto)
+            if vcan_up || { [ "$is_root" = 1 ] && bash tools/vcan/setup-vcan.sh >/dev/null 2>&1; }; then
+                echo host
+            elif bash tools/vcan/install-deps.sh --uml >&2; then
+                echo uml
+            else
+                echo none
+            fi ;;
+        host)
+            if vcan_up || bash tools/vcan/setup-vcan.sh >&2; then echo host; else echo none; fi ;;
+        uml)
+            if bash tools/vcan/install-deps.sh --uml >&2; then echo uml; else echo none; fi ;;
+        none) echo none ;;
+        *) die "HIL_VCAN_MODE=$mode: expected auto, host, uml or none" ;;
+    esac
+}
+
+# ---- the layers ------------------------------------------------------------------------------
+host_rc=- host_time=- vcan_rc=- vcan_time=- vcan_where=-
+declare -a notes=()
+
+run_host_layer() {
+    say "host layer: pytest -m \"not vcan\" tests $*"
+    local t0; t0=$(now)
+    "$PY" -m pytest -m "not vcan" tests "$@"
+    host_rc=$?
+    host_time=$(secs "$t0" "$(now)")
+    if [ "$host_rc" = 5 ]; then
+        notes+=("host layer: no tests collected (exit 5), counted as a pass")
+        host_rc=0
+    fi
+}
+
+run_vcan_layer() {
+    local where
+    where=$(choose_mode) || exit 3
+    vcan_where=$where
+    local -a pytest=("$PY" -m pytest -m vcan tests)
+    local t0; t0=$(now)
+    case "$where" in
+        host)
+            say "vcan layer on this kernel's vcan0: pytest -m vcan tests $*"
+            HIL_REQUIRE_VCAN=$require "${pytest[@]}" "$@"
+            vcan_rc=$? ;;
+        uml)
+            say "vcan layer inside user-mode Linux: pytest -m vcan tests $*"
+            HIL_REQUIRE_VCAN=$require "$PY" tools/vcan/uml-run --timings -- "${pytest[@]}" "$@"
+            vcan_rc=$? ;;
+        none)
+            if [ "$require" = 1 ]; then
+                say "vcan layer: NO vcan0"
+                echo "tools/test.sh: ERROR: HIL_REQUIRE_VCAN=1 but no vcan0: this kernel has no CAN and" \
+                    "user-mode Linux is not available (see tools/vcan/install-deps.sh --uml)" >&2
+                vcan_rc=3
+            else
+                say "vcan layer: NO vcan0 -- the vcan tests below are SKIPPED (HIL_REQUIRE_VCAN=1 makes this an error)"
+                "${pytest[@]}" "$@"
+                vcan_rc=$?
+                notes+=("vcan layer: SKIPPED, no vcan0 on this kernel and no user-mode Linux")
+            fi ;;
+    esac
+    vcan_time=$(secs "$t0" "$(now)")
+    if [ "$vcan_rc" = 5 ]; then
+        if [ $# -gt 0 ]; then
+            notes+=("vcan layer: your arguments selected no vcan test (exit 5)")
+            vcan_rc=0
+        else
+            notes+=("vcan layer: ERROR, no vcan tests collected (exit 5): the suite under tests/vcan/ is missing or broken")
+        fi
+    fi
+    [ "$vcan_rc" = 125 ] && notes+=("vcan layer: the UML guest failed before reporting an exit status (see uml-run's message above)")
+}
+
+t_all=$(now)
+ensure_venv
+bash tools/vcan/install-deps.sh >&2 || notes+=("can-utils missing: the cansend/candump tests will fail")
+for layer in $layers; do
+    case "$layer" in
+        host) run_host_layer "$@" ;;
+        vcan) run_vcan_layer "$@" ;;
+        *) die "HIL_TEST_LAYERS: unknown layer $layer" ;;
+    esac
+done
+
+say "summary"
+[ "$host_rc" != - ] && printf '  host layer  (pytest -m "not vcan"):            exit %s, %s s\n' "$host_rc" "$host_time"
+[ "$vcan_rc" != - ] && printf '  vcan layer  (pytest -m vcan, vcan0 from %s): exit %s, %s s\n' "$vcan_where" "$vcan_rc" "$vcan_time"
+printf '  total: %s s\n' "$(secs "$t_all" "$(now)")"
+for n in "${notes[@]}"; do printf '  note: %s\n' "$n"; done
+
+for rc in "$host_rc" "$vcan_rc"; do
+    if [ "$rc" != - ] && [ "$rc" != 0 ]; then exit "$rc"; fi
+done
+exit 0
