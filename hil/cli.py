@@ -27,20 +27,25 @@ SUBCOMMAND_MODULES = (
 
 
 def bus_arguments() -> argparse.ArgumentParser:
-    """The shared argument group: -i/--interface, -c/--channel, -b/--bitrate, --config, --json."""
+    """The shared arguments: python-can's -i/--interface, -c/--channel, -b/--bitrate (defined once,
+    in drivers.bus), plus --config and --json."""
+    from drivers.bus import add_bus_arguments
+
     p = argparse.ArgumentParser(add_help=False)
-    g = p.add_argument_group("bus")
-    g.add_argument("-i", "--interface", metavar="NAME", default=None,
-                   help="python-can interface (socketcan, virtual, pcan, slcan, gs_usb, ...); "
-                        "default: the config's bus.interface")
-    g.add_argument("-c", "--channel", metavar="CHANNEL", default=None,
-                   help="CAN channel (can0, vcan0, ...); replaces the config's channel of a one-bus "
-                        "leg, or use OLD=NEW (repeatable) to rename buses")
-    g.add_argument("-b", "--bitrate", metavar="BIT/S", type=int, default=None,
-                   help="bitrate for interfaces that set it (default: the config's bus.bitrate)")
+    add_bus_arguments(p, default_interface=None)
     p.add_argument("--config", metavar="FILE", default=None, help="leg config TOML (default: config/leg.toml)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     return p
+
+
+def bus_options(args, cfg) -> dict:
+    """MotorBus keyword arguments from the command line and the config: the interface (the
+    config's bus.interface unless -i), the channel renames (-c), the bitrate (-b)."""
+    from drivers.bus import channel_map
+
+    return {"interface": args.interface or cfg.bus.interface,
+            "channel_map": channel_map(args.channel, cfg.channels),
+            "bitrate": args.bitrate}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -157,7 +157,8 @@ class Stiff(_Table):
 
 
 class Kalman(_Table):
-    tau_process_noise_Nm2_s3: PositiveFloat = 2.0e6
+    driver_lag_s: NonNegFloat = 0.0004
+    tau_process_noise_Nm: PositiveFloat = 3.0
     tau_measurement_noise_Nm: PositiveFloat = 6.0
 
 
@@ -205,6 +206,20 @@ class Emulator(_Table):
     max_temperature_C: PositiveFloat = 95.0
     max_current_A: PositiveFloat = 120.0
     seed: int = 1
+    # added by sim_backend (issue 5): the rig, hard stops, encoder, ODrive firmware
+    rig_hold: bool = True                       # the rig holds the body at hop.h0_m until engaged
+    rig_floor_m: NonNegFloat = 0.30             # the slider's lower hard stop (the rig's floor)
+    rig_stiffness_N_per_m: PositiveFloat = 2.0e5
+    rig_damping_N_s_per_m: NonNegFloat = 5000.0
+    hard_stop_stiffness_Nm_per_rad: PositiveFloat = 2.0e4   # joint stops at the URDF limits
+    hard_stop_damping_Nm_s_per_rad: NonNegFloat = 100.0
+    friction_v_eps_rad_s: PositiveFloat = 0.02  # Coulomb gear friction is smoothed below this speed
+    encoder_bits: Annotated[int, Field(ge=8, le=24)] = 14   # rotor encoder, per motor turn
+    odrive_pos_gain_rev_s_per_rev: NonNegFloat = 20.0
+    odrive_vel_gain_Nm_s_per_rev: NonNegFloat = 0.16
+    odrive_vel_integrator_gain_Nm_per_rev: NonNegFloat = 0.32
+    odrive_heartbeat_period_s: NonNegFloat = 0.1     # 0: no heartbeat
+    odrive_encoder_period_s: NonNegFloat = 0.01      # cyclic encoder estimates; 0: on request only
 
 
 class _File(_Table):

@@ -1,0 +1,125 @@
+"""Leg impedance control (eq. 11) and joint hybrid force/position control (eq. 8-10).
+
+Robot side, joint side units. Frames as in hil.model: P is the foot relative to the hip in the
+sagittal x-z plane of the world frame (foot below the hip: P_z = -leg length), J = dP/dq.
+
+Symbols (the paper's, signs corrected in DESIGN.md):
+  F      ground reaction force the leg must produce (N), eq. 11
+  tau_d  desired joint torque = -J^T F                                  (eq. 11 -> joints)
+  tau_f  force-loop output = tau_d + k_pr (tau_d - tau_hat)             (eq. 8)
+  tau_q  position loop = k_pq (q_d - q_a) + k_dq (qdot_d - qdot_a)      (eq. 9)
+  tau    = tau_f + tau_q                                                (eq. 10)
+Eq. 10 maps onto one MIT frame per joint: t_ff = tau_f, p_des = q_d, v_des = qdot_d,
+kp = k_pq, kd = k_dq: the driver closes eq. 9 at its own rate. In torque mode the host closes
+eq. 9 itself and sends t_ff = tau_f + tau_q with kp = kd = 0.
+
+Everything here is a pure function of plain per-tick data; no I/O, no state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.config import G
+
+Z_HAT = np.array([0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class LegData:
+    """What the controller knows this tick (from reply frames only), joint side."""
+
+    t_s: float
+    q_a: np.ndarray        # measured joint angles
+    qdot_a: np.ndarray     # measured joint velocities
+    tau_meas: np.ndarray   # torque the drivers report (from current)
+    tau_hat: np.ndarray    # Kalman estimate of the actual joint torque
+    P_a: np.ndarray        # foot position from forward kinematics
+    V_a: np.ndarray        # foot velocity J qdot_a
+    J: np.ndarray          # foot Jacobian at q_a
+    fresh: np.ndarray      # bool per joint: a reply arrived this cycle
+
+
+@dataclass(frozen=True)
+class LegReference:
+    """The planned foot motion this tick (from the body-height plan)."""
+
+    P_d: np.ndarray
+    V_d: np.ndarray
+    a_d: float             # planned body acceleration (eq. 11 feed-forward), m/s^2
+    stance: bool           # gravity feed-forward only when the foot can push on the ground
+
+
+@dataclass(frozen=True)
+class LegCommand:
+    """What goes to the joints this tick (one MIT frame per joint), joint side."""
+
+    q_d: np.ndarray
+    qdot_d: np.ndarray
+    tau_ff: np.ndarray     # t_ff on the wire: tau_f (or tau_f + tau_q in torque mode)
+    k_pq: np.ndarray       # kp on the wire
+    k_dq: np.ndarray       # kd on the wire
+    tau_d: np.ndarray      # eq. 11 torque, for telemetry
+    F: np.ndarray          # eq. 11 force, for telemetry
+
+
+@dataclass(frozen=True)
+class Gains:
+    K_p: np.ndarray        # leg stiffness (x, z), N/m
+    K_d: np.ndarray        # leg damping (x, z), N*s/m
+    k_pr: float            # eq. 8
+    k_pq: np.ndarray       # eq. 9, per joint
+    k_dq: np.ndarray
+    torque_mode: bool = False
+
+
+def impedance_force(P_a, V_a, P_d, V_d, a_d: float, K_p, K_d, m: float, stance: bool) -> np.ndarray:
+    """eq. 11: F = K_p (P_a - P_d) + K_d (V_a - V_d) + m (g + a_d) z_hat (the last term in stance)."""
+    F = K_p * (P_a - P_d) + K_d * (V_a - V_d)
+    if stance:
+        F = F + m * (G + a_d) * Z_HAT
+    return F
+
+
+def joint_torque(J: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """tau_d = -J^T F: the joints push the foot against the ground with -F."""
+    return -J.T @ F
+
+
+def force_from_torque(J: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """The ground reaction that joint torques tau produce: F = -J^-T tau (inverse of the above)."""
+    return -np.linalg.solve(J.T, tau)
+
+
+def force_loop(tau_d: np.ndarray, tau_hat: np.ndarray, k_pr: float) -> np.ndarray:
+    """eq. 8 (corrected): tau_f = tau_d + k_pr (tau_d - tau_hat)."""
+    return tau_d + k_pr * (tau_d - tau_hat)
+
+
+def position_loop(q_d, qdot_d, q_a, qdot_a, k_pq, k_dq) -> np.ndarray:
+    """eq. 9 (corrected): tau_q = k_pq (q_d - q_a) + k_dq (qdot_d - qdot_a)."""
+    return k_pq * (q_d - q_a) + k_dq * (qdot_d - qdot_a)
+
+
+def compliant_step(data: LegData, ref: LegReference, q_d: np.ndarray, qdot_d: np.ndarray,
+                   gains: Gains, m: float) -> LegCommand:
+    """One tick of the paper's controller: eq. 11 at the leg, eq. 8-10 at the joints."""
+    F = impedance_force(data.P_a, data.V_a, ref.P_d, ref.V_d, ref.a_d, gains.K_p, gains.K_d, m, ref.stance)
+    tau_d = joint_torque(data.J, F)
+    tau_f = force_loop(tau_d, data.tau_hat, gains.k_pr)
+    if gains.torque_mode:  # the host closes eq. 9; the driver only adds t_ff (eq. 10)
+        tau_q = position_loop(q_d, qdot_d, data.q_a, data.qdot_a, gains.k_pq, gains.k_dq)
+        zero = np.zeros_like(tau_f)
+        return LegCommand(q_d, qdot_d, tau_f + tau_q, zero, zero, tau_d, F)
+    return LegCommand(q_d, qdot_d, tau_f, gains.k_pq, gains.k_dq, tau_d, F)
+
+
+def stiff_step(data: LegData, ref: LegReference, q_d: np.ndarray, qdot_d: np.ndarray,
+               k_pq: np.ndarray, k_dq: np.ndarray, m: float) -> LegCommand:
+    """The baseline the paper argues against: stiff joint position control with the static
+    weight as feed-forward and no impedance, no force loop, no landing buffer."""
+    F = m * G * Z_HAT if ref.stance else np.zeros(2)
+    tau_d = joint_torque(data.J, F)
+    return LegCommand(q_d, qdot_d, tau_d, k_pq, k_dq, tau_d, F)

@@ -1,0 +1,232 @@
+"""The hop state machine (robot side): stand, take-off, flight, landing, stand; N hops.
+
+Body height z (world z up); P the foot relative to the hip (hil.model). The controller knows
+only what reply frames say: joint angles, velocities, the drivers' torque readings, and the
+Kalman torque estimate tau_hat. From them:
+
+  stance   z_hat = -P_a,z (the foot is on the ground under the hip), zdot_hat = -V_a,z
+  flight   ballistic from the lift-off state: z_hat = z_lo + v_lo t - g t^2 / 2
+  F_hat    the ground reaction the estimated torques produce: F_hat = -J^-T tau_hat
+
+Phases and their switches:
+  stand    hold P1 (h0); the first one moves from wherever the leg is to h0 (min jerk).
+  descent  P1 -> P2 and push P2 -> P3: one two-segment min-jerk plan (eq. 1-4).
+  push     ... after the plan's end the leg is held at h2 until F_hat_z falls below the
+           lift-off threshold: lift-off is detected from the estimated force.
+  flight   leg held at the take-off length h2, no gravity feed-forward; touchdown is detected
+           from the estimated force (F_hat_z above a threshold) or leg compression.
+  landing  P4 -> P5 re-planned from the measured touchdown state (eq. 6-7), then stand.
+
+`step(t, data)` is the one call per tick: plain data in (`LegData`), a `LegCommand` and a
+`HopInfo` (phase, references, estimates) out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hil.config import G
+from hil.control import Gains, LegCommand, LegData, LegReference, compliant_step, force_from_torque, stiff_step
+from hil.hop_plan import Durations, HopParams, choose_durations, plan_landing, plan_takeoff
+from hil.model import LegModel
+from hil.planning import Knot, Trajectory, min_jerk
+
+LIFTOFF_FORCE_FRACTION = 0.15     # F_hat_z below this share of m g: the foot has left the ground
+TOUCHDOWN_FORCE_FRACTION = 0.25   # F_hat_z above this share of m g in flight: touchdown
+TOUCHDOWN_COMPRESSION_M = 0.008   # or the leg shorter than h2 by this much
+MIN_FLIGHT_S = 0.05               # ignore contact signals right after lift-off
+LIFTOFF_TIMEOUT_S = 0.15          # a push that never leaves the ground is a fault
+FIRST_STAND_MIN_S = 1.0           # the first move to h0 takes at least this long
+
+
+class HopFault(RuntimeError):
+    """The hop cannot go on (e.g. no lift-off detected); the runner stops the motors safely."""
+
+
+@dataclass(frozen=True)
+class HopInfo:
+    phase: str
+    z_d: float
+    zdot_d: float
+    zddot_d: float
+    z_hat: float
+    zdot_hat: float
+    F_hat: np.ndarray
+    contact: bool
+    P_d: np.ndarray
+
+
+@dataclass
+class HopRecord:
+    """What happened in each hop, from the controller's estimates (for the summary)."""
+
+    liftoff_t: float = math.nan
+    liftoff_speed: float = math.nan
+    touchdown_t: float = math.nan
+    touchdown_speed: float = math.nan
+    landing_peak_F_hat: float = 0.0
+
+
+@dataclass
+class HopController:
+    model: LegModel
+    params: HopParams
+    gains: Gains
+    stiff_k_pq: np.ndarray
+    stiff_k_dq: np.ndarray
+    mode: str = "compliant"           # "compliant" (the paper) or "stiff" (the baseline)
+    hops: int = 1
+    durations: Durations | None = None
+    m: float = 0.0                    # mass in eq. 11; 0 = the model's total mass
+
+    phase: str = "init"
+    hop_index: int = 0
+    records: list = field(default_factory=list)
+    _traj: Trajectory | None = None
+    _phase_t0: float = 0.0
+    _lo: tuple = (0.0, 0.0, 0.0)      # lift-off (t, z, zdot) for the ballistic estimate
+    _push_end_state: tuple | None = None
+
+    def __post_init__(self):
+        if self.mode not in ("compliant", "stiff"):
+            raise ValueError(f"controller mode must be 'compliant' or 'stiff', got {self.mode!r}")
+        self.durations = self.durations or choose_durations(self.params)
+        self.m = self.m or self.model.mass_kg
+        self.mg = self.m * G
+
+    @property
+    def done(self) -> bool:
+        return self.phase == "done"
+
+    # --- the tick --------------------------------------------------------------------------
+
+    def step(self, t: float, data: LegData) -> tuple[LegCommand, HopInfo]:
+        F_hat = force_from_torque(data.J, data.tau_hat)
+        z_hat, zdot_hat = self._estimate_body(t, data)
+        if self.phase == "init":
+            self._start_stand(t, z_hat, first=True)
+        ref, z_ref = self._reference(t, data, F_hat, z_hat, zdot_hat)
+        z_hat, zdot_hat = self._estimate_body(t, data)  # the phase may have changed
+        q_d = self.model.inverse_kinematics(ref.P_d)
+        qdot_d = np.linalg.solve(self.model.foot_jacobian(q_d), ref.V_d)
+        if self.mode == "compliant":
+            cmd = compliant_step(data, ref, q_d, qdot_d, self.gains, self.m)
+        else:
+            cmd = stiff_step(data, ref, q_d, qdot_d, self.stiff_k_pq, self.stiff_k_dq, self.m)
+        contact = self.phase != "flight"
+        info = HopInfo(self.phase, z_ref[0], z_ref[1], z_ref[2], z_hat, zdot_hat, F_hat, contact, ref.P_d)
+        return cmd, info
+
+    # --- estimates -------------------------------------------------------------------------
+
+    def _estimate_body(self, t: float, data: LegData) -> tuple[float, float]:
+        if self.phase == "flight":
+            t_lo, z_lo, v_lo = self._lo
+            tau = t - t_lo
+            return z_lo + v_lo * tau - 0.5 * G * tau * tau, v_lo - G * tau
+        return -float(data.P_a[1]), -float(data.V_a[1])
+
+    # --- phases ----------------------------------------------------------------------------
+
+    def _start_stand(self, t: float, z_now: float, first: bool = False) -> None:
+        p = self.params
+        self.phase = "stand"
+        self._phase_t0 = t
+        T = max(p.stand_s, FIRST_STAND_MIN_S) if first else max(p.stand_s, 1e-3)
+        if first and abs(z_now - p.h0) > 1e-3:
+            self._traj = min_jerk([Knot(z_now, 0.0, 0.0), p.P1], [T], p.order, t0=t)
+        else:
+            self._traj = min_jerk([p.P1, p.P1], [T], p.order, t0=t)
+
+    def _reference(self, t, data: LegData, F_hat, z_hat, zdot_hat):
+        p = self.params
+        if self.phase == "stand":
+            if t >= self._traj.t_end:
+                if self.hop_index >= self.hops:
+                    self.phase = "done"
+                else:
+                    self.phase = "descent"
+                    self._phase_t0 = t
+                    self._traj = plan_takeoff(p, self.durations, t0=t, start=Knot(p.h0, 0.0, 0.0))
+                    self.records.append(HopRecord())
+        if self.phase in ("descent", "push"):
+            if self.phase == "descent" and t >= self._traj.t0 + self.durations.descent:
+                self.phase = "push"
+            if t >= self._traj.t_end:
+                if self._push_end_state is None:
+                    self._push_end_state = (t, z_hat, zdot_hat)  # last kinematic body state
+                lo_t = self._push_end_state[0]
+                if F_hat[1] < LIFTOFF_FORCE_FRACTION * self.mg:
+                    self._liftoff(t)
+                elif t - lo_t > LIFTOFF_TIMEOUT_S:
+                    raise HopFault(f"no lift-off detected {LIFTOFF_TIMEOUT_S} s after the push ended "
+                                   f"(F_hat_z = {F_hat[1]:.0f} N)")
+                else:  # hold the take-off length until the foot leaves
+                    return self._hold(p.h2, stance=False), (p.h2, 0.0, 0.0)
+        if self.phase == "flight":
+            t_lo = self._lo[0]
+            compressed = -data.P_a[1] < p.h2 - TOUCHDOWN_COMPRESSION_M
+            pushed = F_hat[1] > TOUCHDOWN_FORCE_FRACTION * self.mg
+            if t - t_lo > MIN_FLIGHT_S and (compressed or pushed):
+                self._touchdown(t, data, z_hat, zdot_hat)
+            else:
+                z_b, v_b = self._estimate_body(t, data)
+                return self._hold(p.h2, stance=False), (z_b, v_b, -G)
+        if self.phase == "landing":
+            rec = self.records[-1]
+            rec.landing_peak_F_hat = max(rec.landing_peak_F_hat, float(F_hat[1]))
+            if t >= self._traj.t_end:
+                self.hop_index += 1
+                self._start_stand(t, z_hat)
+        if self.phase == "done":
+            return self._hold(p.h0, stance=True), (p.h0, 0.0, 0.0)
+        z, zdot, zddot, _ = self._traj.state(t)
+        ref = LegReference(P_d=np.array([0.0, -z]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
+        return ref, (z, zdot, zddot)
+
+    def _hold(self, length: float, stance: bool) -> LegReference:
+        return LegReference(P_d=np.array([0.0, -length]), V_d=np.zeros(2), a_d=0.0, stance=stance)
+
+    def _liftoff(self, t: float) -> None:
+        _, z_end, v_end = self._push_end_state
+        t_end = self._push_end_state[0]
+        self._push_end_state = None
+        self._lo = (t_end, z_end, v_end)
+        rec = self.records[-1]
+        rec.liftoff_t, rec.liftoff_speed = t_end, v_end
+        self.phase = "flight"
+        self._phase_t0 = t
+
+    def _touchdown(self, t: float, data: LegData, z_hat: float, zdot_hat: float) -> None:
+        p = self.params
+        z0 = -float(data.P_a[1])
+        rec = self.records[-1]
+        rec.touchdown_t, rec.touchdown_speed = t, zdot_hat
+        self.phase = "landing"
+        self._phase_t0 = t
+        if self.mode == "compliant":   # re-plan P4 -> P5 from the measured state (eq. 6-7)
+            start = Knot(z0, zdot_hat, p.landing_a0)
+        else:                          # the baseline: the nominal landing, no buffer re-plan
+            start = p.P4
+        self._traj = plan_landing(p, self.durations, t0=t, start=start)
+
+
+def gains_from_config(cfg) -> Gains:
+    jc, imp = cfg.joint_control, cfg.impedance
+    n = len(cfg.joints)
+    k_pq = np.array(jc.k_pq_Nm_per_rad or [0.0] * n, dtype=float)
+    k_dq = np.array(jc.k_dq_Nm_s_per_rad or [0.0] * n, dtype=float)
+    return Gains(K_p=np.array(imp.K_p_N_per_m), K_d=np.array(imp.K_d_N_s_per_m), k_pr=jc.k_pr,
+                 k_pq=k_pq, k_dq=k_dq, torque_mode=jc.torque_mode)
+
+
+def controller_from_config(cfg, model: LegModel, mode: str = "compliant", hops: int | None = None) -> HopController:
+    n = len(cfg.joints)
+    st = cfg.stiff
+    return HopController(model=model, params=HopParams.from_config(cfg.hop), gains=gains_from_config(cfg),
+                         stiff_k_pq=np.array(st.k_pq_Nm_per_rad or [0.0] * n, dtype=float),
+                         stiff_k_dq=np.array(st.k_dq_Nm_s_per_rad or [0.0] * n, dtype=float),
+                         mode=mode, hops=hops or cfg.hop.hops)

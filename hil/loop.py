@@ -1,0 +1,104 @@
+"""The fixed-period control loop clock (robot side).
+
+Absolute deadlines on the monotonic clock: cycle k starts at t0 + k * period, so timing
+errors do not accumulate. A cycle that starts more than one period late is an overrun; after
+an overrun the schedule is kept (the loop does not try to catch up by running cycles back to
+back). Lockstep mode (tests, offline) has no wall clock at all: time is k * period.
+
+`realtime_setup()` asks for SCHED_FIFO and pins the process to one CPU where the OS allows it,
+and reports what it got; the garbage collector is kept out of the cycle (`gc_paused`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+import time
+from dataclasses import dataclass, field
+
+
+@dataclass
+class LoopStats:
+    cycles: int = 0
+    overruns: int = 0
+    late_us: list = field(default_factory=list)      # start lateness of each cycle, us
+    compute_us: list = field(default_factory=list)   # time from start to end of the cycle's work
+
+
+class Clock:
+    """Paces cycles; `wait()` returns the cycle's nominal time t_s."""
+
+    def __init__(self, period_s: float, lockstep: bool = False, spin_s: float = 0.0002):
+        self.period_s = period_s
+        self.lockstep = lockstep
+        self.spin_s = spin_s
+        self.k = 0
+        self.stats = LoopStats()
+        self._t0 = None
+        self._start = 0.0
+
+    def wait(self) -> float:
+        if self.lockstep:
+            t = self.k * self.period_s
+            self._start = time.perf_counter()
+        else:
+            now = time.monotonic()
+            if self._t0 is None:
+                self._t0 = now
+            deadline = self._t0 + self.k * self.period_s
+            # Sleep most of the way, spin the last bit: sleep() alone wakes 50-100 us late.
+            remaining = deadline - now
+            if remaining > self.spin_s:
+                time.sleep(remaining - self.spin_s)
+            while time.monotonic() < deadline:
+                pass
+            now = time.monotonic()
+            late = now - deadline
+            self.stats.late_us.append(late * 1e6)
+            if late > self.period_s:
+                self.stats.overruns += 1
+                # Keep the schedule: skip the missed slots rather than bunching cycles.
+                self.k += int(late // self.period_s)
+            t = self.k * self.period_s
+            self._start = time.perf_counter()
+        self.k += 1
+        self.stats.cycles += 1
+        return t
+
+    def done(self) -> float:
+        """Mark the end of the cycle's work; returns its compute time in us."""
+        us = (time.perf_counter() - self._start) * 1e6
+        self.stats.compute_us.append(us)
+        return us
+
+
+def realtime_setup(cpu: int | None = None, priority: int = 80) -> dict:
+    """Best effort: SCHED_FIFO and CPU affinity. Returns what was granted (for the summary)."""
+    got = {"sched_fifo": False, "cpu": None}
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, {cpu})
+            got["cpu"] = cpu
+    if hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            got["sched_fifo"] = True
+        except (OSError, PermissionError):
+            pass
+    return got
+
+
+@contextlib.contextmanager
+def gc_paused():
+    """No garbage collection inside the loop: collect once, freeze, disable; restore after."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if was:
+            gc.enable()

@@ -1,0 +1,112 @@
+"""Per-cycle telemetry as CSV with a header (robot side).
+
+One row per control cycle, or every `decimate` cycles (the paper logs every 5 ms). Rows are
+flushed every `flush_rows` rows and on every event, so a crash loses at most that many rows;
+a fault is written as a row of its own with `event` set, before the safe stop, so the log
+says what happened and why. `read_log` parses a log back (tests, plots).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+from typing import Iterable, Sequence
+
+
+def columns(joints: Sequence[str]) -> list[str]:
+    cols = ["t_s", "cycle", "phase", "contact"]
+    for j in joints:
+        cols += [f"q_d_{j}", f"q_a_{j}", f"qdot_d_{j}", f"qdot_a_{j}", f"tau_d_{j}", f"tau_hat_{j}",
+                 f"tau_meas_{j}", f"tau_cmd_{j}", f"kp_{j}", f"kd_{j}"]
+    cols += ["P_d_x", "P_d_z", "P_a_x", "P_a_z", "F_x", "F_z", "F_hat_z", "z_d", "zdot_d", "zddot_d",
+             "z_hat", "zdot_hat", "missing", "late", "cycle_us", "compute_us", "overruns", "event"]
+    return cols
+
+
+class TelemetryWriter:
+    def __init__(self, path: str | Path, joints: Sequence[str], decimate: int = 1, flush_rows: int = 20):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.cols = columns(joints)
+        self.decimate = max(1, int(decimate))
+        self.flush_rows = max(1, int(flush_rows))
+        self._f = open(self.path, "w", newline="")
+        self._w = csv.writer(self._f)
+        self._w.writerow(self.cols)
+        self._f.flush()
+        self._pending = 0
+        self.rows = 0
+        self.closed = False
+
+    def row(self, cycle: int, values: Sequence) -> None:
+        """Values in column order (without `event`). Decimated by cycle number."""
+        if cycle % self.decimate:
+            return
+        self._w.writerow([_fmt(v) for v in values] + [""])
+        self.rows += 1
+        self._pending += 1
+        if self._pending >= self.flush_rows:
+            self.flush()
+
+    def event(self, t_s: float, cycle: int, phase: str, text: str) -> None:
+        """A row that records an event (fault, phase change), flushed at once."""
+        values = [""] * len(self.cols)
+        values[0], values[1], values[2] = _fmt(t_s), cycle, phase
+        values[-1] = text.replace("\n", " ")
+        self._w.writerow(values)
+        self.rows += 1
+        self.flush()
+
+    def flush(self) -> None:
+        if self.closed:
+            return
+        self._f.flush()
+        os.fsync(self._f.fileno()) if self._pending >= 10 * self.flush_rows else None
+        self._pending = 0
+
+    def close(self) -> None:
+        if not self.closed:
+            self._f.flush()
+            self._f.close()
+            self.closed = True
+
+    def __enter__(self) -> "TelemetryWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.6g}"
+    return str(v)
+
+
+def read_log(path: str | Path) -> dict[str, list]:
+    """Columns of a telemetry (or truth) CSV; numbers as floats, other cells as strings."""
+    with open(path, newline="") as f:
+        r = csv.reader(f)
+        header = next(r)
+        cols: dict[str, list] = {h: [] for h in header}
+        for row in r:
+            if len(row) != len(header):
+                raise ValueError(f"{path}: row {sum(map(len, cols.values())) // len(header) + 2} has "
+                                 f"{len(row)} cells, header has {len(header)}")
+            for h, cell in zip(header, row):
+                cols[h].append(_parse(cell))
+    return cols
+
+
+def _parse(cell: str):
+    try:
+        return float(cell)
+    except ValueError:
+        return cell
+
+
+def data_rows(log: dict[str, list]) -> Iterable[int]:
+    """Indices of the rows that are cycles (not events)."""
+    return [i for i, e in enumerate(log["event"]) if e == ""]
