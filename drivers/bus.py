@@ -1,0 +1,811 @@
+"""The motor bus: many motors on one or several python-can buses.
+
+Host side.  Joint-side values in (``JointCommand``), joint-side values out
+(``JointState``); the conversion happens in ``drivers.motor.JointMap``, the
+wire format in the protocol adapters (``drivers.protocols``).  Not
+thread-safe: one thread owns a MotorBus.
+
+Usage::
+
+    from drivers.bus import MotorBus
+    with MotorBus(specs, interface="socketcan") as bus:   # one bus per channel
+        bus.enable()                       # no initial kick
+        while running:
+            states = bus.cycle(commands)   # send all, collect until deadline
+    # leaving the block, however it happens: damping, then disable, every motor
+
+Public API::
+
+    class MotorBus(specs, interface="socketcan", *, bitrate=None,
+                   receive_own_messages=False, safety=SafetyConfig(),
+                   reply_timeout_s=0.005, kernel_filters="auto",
+                   bus_factory=can.Bus, handle_signals=True, **bus_kwargs)
+        specs                    Sequence[MotorSpec]; states/commands follow
+                                 this order
+        joints -> tuple[str, ...]
+        cycle(commands, timeout_s=None) -> list[JointState]
+            commands: one JointCommand per motor (None allowed for a joint
+            that is not enabled).  Limits are checked for every command first
+            (EncodeError on NaN/inf: nothing is sent); then every motor's
+            frames go out, bus by bus; then replies are collected until each
+            motor replied or ``timeout_s`` (default reply_timeout_s) passed.
+            Enabled joints get their command, damped joints damping, disabled
+            joints a query (a reply without torque).  Faults are raised after
+            the states are stored in ``last_states``.
+        enable(joints=None)      query (zero gains: clears the firmware's
+                                 stored command), refuse if outside the soft
+                                 limits, enter motor mode, then hold the
+                                 measured position with zero gains.
+        disable(joints=None), damp(joints=None)
+        set_zero(joint) -> JointState   joint must not be enabled; sends the
+                                 zero frame, waits safety.zero_settle_s,
+                                 re-reads and checks the motor reads ~0
+        query() -> list[JointState]     one exchange without new commands
+        modes -> dict[str, str]  "disabled" | "enabled" | "damping"
+        stats -> dict[str, MotorStats]  live counters per joint (plain ints)
+        bus_stats -> dict[str, BusStats] live counters per channel
+        last_states -> list[JointState]
+        faults -> list[SafetyFault]     every fault raised so far
+        close()                  damping (held safety.damp_hold_s) then disable
+                                 for every motor on every bus, then shut the
+                                 buses.  Tries every bus even if one fails;
+                                 never raises; safe to call twice.  Errors
+                                 seen while stopping: ``close_errors``.
+        __enter__/__exit__       context manager; with handle_signals (main
+                                 thread only) SIGTERM raises Terminated and
+                                 SIGINT KeyboardInterrupt inside the block.
+    @dataclass MotorStats: replies, missing, consecutive_missing, late,
+        malformed, clamped: dict[field, count], last_frame_error
+        (clamped fields: joint limits "q_d", "qdot_d", "kp", "kd", "tau_ff";
+        wire ranges "wire.<field>", e.g. "wire.t_ff")
+    @dataclass BusStats: channel, unknown_id, error_frames, send_errors,
+        recv_errors, unrouted_malformed, passive_states, last_error
+    describe_error_frame(msg) -> str
+    add_bus_arguments(parser, default_interface="socketcan")
+        -i/--interface, -c/--channel [NAME=]CHANNEL (repeatable), -b/--bitrate
+    channel_map(values, config_channels) -> dict[str, str]
+
+Receive filters: ``kernel_filters="auto"`` installs one exact filter per reply
+id with ``bus.set_filters`` on socketcan, where the kernel applies them (error
+frames still pass: socketcan delivers them through its separate error mask,
+which we verify is enabled).  Other interfaces apply python-can filters in
+Python, which costs as much as our own routing dict, so "auto" leaves them
+unfiltered and our routing counts the strangers (``BusStats.unknown_id``).
+``True`` / ``False`` force filters on / off.
+
+Timing semantics: a reply that arrives before the collection of its own
+cycle ends is fresh; one found when the next cycle starts (drained before
+sending) is counted ``late`` and still updates the state (not fresh).  A
+motor without a reply in a cycle counts ``missing``; ``watchdog_cycles``
+consecutive misses raise WatchdogFault once.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import math
+import time
+import weakref
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Callable, Iterable, Sequence
+
+import can
+
+from drivers.errors import (BusFault, DriverError, MotorErrorFault, SafetyFault,
+                            SoftLimitFault, WatchdogFault)
+from drivers.motor import JointCommand, JointMap, JointState, MotorSpec
+from drivers.protocols import get_protocol
+from drivers.protocols.base import Frame, MotorReading
+from drivers.safety import SafetyConfig, clamp_command, shutdown_signals, signals_deferred
+
+log = logging.getLogger(__name__)
+_monotonic = time.monotonic
+_NAN = math.nan
+
+
+class Mode(str, Enum):
+    DISABLED = "disabled"
+    ENABLED = "enabled"
+    DAMPING = "damping"
+
+
+@dataclass(slots=True)
+class MotorStats:
+    replies: int = 0
+    missing: int = 0
+    consecutive_missing: int = 0
+    late: int = 0
+    malformed: int = 0
+    clamped: dict[str, int] = field(default_factory=dict)
+    last_frame_error: str | None = None
+
+
+@dataclass(slots=True)
+class BusStats:
+    channel: str
+    unknown_id: int = 0
+    error_frames: int = 0
+    send_errors: int = 0
+    recv_errors: int = 0
+    unrouted_malformed: int = 0
+    passive_states: int = 0
+    last_error: str | None = None
+
+
+class _Motor:
+    __slots__ = ("index", "spec", "joint", "adapter", "jmap", "limits", "stats", "mode",
+                 "reading", "t_reply", "awaiting", "fresh", "grace", "out", "last_frames",
+                 "kd_damp", "bus")
+
+    def __init__(self, index: int, spec: MotorSpec) -> None:
+        self.index = index
+        self.spec = spec
+        self.joint = spec.joint
+        self.adapter = get_protocol(spec.protocol)(spec)
+        self.jmap = JointMap(spec)
+        self.limits = spec.limits
+        self.stats = MotorStats()
+        self.mode = Mode.DISABLED
+        self.reading: MotorReading | None = None
+        self.t_reply = -math.inf
+        self.awaiting = False
+        self.fresh = False
+        self.grace = 0          # replies expected outside an exchange
+        self.out: list[Frame] = []
+        self.last_frames: list[Frame] | None = None
+        kd = min(spec.damping_kd_Nm_s_per_rad, spec.limits.kd_max_Nm_s_per_rad)
+        self.kd_damp = self.jmap.kd_to_motor(kd)
+        self.bus: _Bus | None = None
+
+    def mode_frames(self) -> list[Frame]:
+        if self.mode is Mode.DAMPING:
+            return self.adapter.damping_frames(self.kd_damp)
+        if self.mode is Mode.ENABLED and self.last_frames is not None:
+            return self.last_frames
+        return self.adapter.query_frames()
+
+
+class _Bus:
+    __slots__ = ("channel", "bus", "motors", "routes", "stats", "error", "dead")
+
+    def __init__(self, channel: str) -> None:
+        self.channel = channel
+        self.bus: can.BusABC | None = None
+        self.motors: list[_Motor] = []
+        self.routes: dict[int, Any] = {}
+        self.stats = BusStats(channel)
+        self.error: str | None = None
+        self.dead = False
+
+
+_ERR_CLASSES = (
+    (0x001, "TX timeout"), (0x002, "lost arbitration"), (0x004, "controller problem"),
+    (0x008, "protocol violation"), (0x010, "transceiver status"), (0x020, "no ACK"),
+    (0x040, "bus-off"), (0x080, "bus error"), (0x100, "controller restarted"),
+)
+_ERR_CTRL = ((0x01, "RX overflow"), (0x02, "TX overflow"), (0x04, "RX warning"),
+             (0x08, "TX warning"), (0x10, "RX error-passive"), (0x20, "TX error-passive"),
+             (0x40, "back to error-active"))
+
+
+def describe_error_frame(msg: can.Message) -> str:
+    """Linux SocketCAN error frame classes (linux/can/error.h) as text."""
+    cls = msg.arbitration_id
+    parts = [name for bit, name in _ERR_CLASSES if cls & bit]
+    if cls & 0x004 and len(msg.data) > 1:
+        parts += [name for bit, name in _ERR_CTRL if msg.data[1] & bit]
+    return "error frame: " + (", ".join(parts) if parts else f"class 0x{cls:X}")
+
+
+def _to_message(f: Frame) -> can.Message:
+    if f.is_remote:
+        return can.Message(arbitration_id=f.arbitration_id, is_extended_id=False,
+                           is_remote_frame=True, dlc=f.dlc or 0)
+    return can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+
+
+_open_buses: "weakref.WeakSet[MotorBus]" = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all_at_exit() -> None:
+    for mb in list(_open_buses):
+        mb.close()
+
+
+class MotorBus:
+    """Every motor of a robot, on one python-can bus per distinct channel."""
+
+    def __init__(self, specs: Sequence[MotorSpec], interface: str = "socketcan", *,
+                 bitrate: int | None = None, receive_own_messages: bool = False,
+                 safety: SafetyConfig | None = None, reply_timeout_s: float = 0.005,
+                 kernel_filters: bool | str = "auto",
+                 bus_factory: Callable[..., can.BusABC] | None = None,
+                 handle_signals: bool = True, **bus_kwargs: Any) -> None:
+        self._closed = True  # until the buses are open
+        specs = list(specs)
+        if not specs:
+            raise ValueError("MotorBus needs at least one MotorSpec")
+        joints = [s.joint for s in specs]
+        dup = {j for j in joints if joints.count(j) > 1}
+        if dup:
+            raise ValueError(f"joint names must be unique, repeated: {sorted(dup)}")
+        if not (isinstance(reply_timeout_s, (int, float)) and reply_timeout_s >= 0):
+            raise ValueError("reply_timeout_s must be >= 0")
+        self.safety = safety if safety is not None else SafetyConfig()
+        self.reply_timeout_s = float(reply_timeout_s)
+        self.interface = interface
+        self.handle_signals = handle_signals
+        self._signals_cm = None
+        self._motors = [_Motor(i, s) for i, s in enumerate(specs)]
+        self._by_joint = {m.joint: m for m in self._motors}
+        self._buses: list[_Bus] = []
+        by_channel: dict[str, _Bus] = {}
+        for m in self._motors:
+            b = by_channel.get(m.spec.channel)
+            if b is None:
+                b = by_channel[m.spec.channel] = _Bus(m.spec.channel)
+                self._buses.append(b)
+            b.motors.append(m)
+            m.bus = b
+        for b in self._buses:
+            self._build_routes(b)
+        self.faults: list[SafetyFault] = []
+        self.close_errors: list[str] = []
+        self.last_states: list[JointState] = []
+        factory = bus_factory if bus_factory is not None else can.Bus
+        use_filters = (interface == "socketcan") if kernel_filters == "auto" \
+            else bool(kernel_filters)
+        try:
+            for b in self._buses:
+                kwargs = dict(bus_kwargs)
+                kwargs.update(interface=interface, channel=b.channel,
+                              receive_own_messages=receive_own_messages)
+                if bitrate is not None:
+                    kwargs["bitrate"] = bitrate
+                try:
+                    b.bus = factory(**kwargs)
+                except (can.CanError, OSError, ValueError, ImportError) as e:
+                    raise BusFault(f"cannot open {interface} bus: {e}", b.channel) from e
+                if use_filters:
+                    b.bus.set_filters(self._filters(b))
+                if interface == "socketcan" and not bus_kwargs.get("ignore_rx_error_frames"):
+                    self._check_error_frames_enabled(b)
+        except BaseException:
+            for b in self._buses:
+                if b.bus is not None:
+                    try:
+                        b.bus.shutdown()
+                    except Exception:
+                        pass
+            raise
+        self._closed = False
+        _open_buses.add(self)
+
+    # -- construction helpers -------------------------------------------------
+    def _build_routes(self, b: _Bus) -> None:
+        routes = b.routes
+        for m in b.motors:
+            a = m.adapter
+            for aid in a.reply_ids():
+                mask = a.demux_mask
+                entry = routes.get(aid)
+                if mask is None:
+                    if entry is not None:
+                        raise ValueError(f"channel {b.channel!r}: reply id 0x{aid:03X} of "
+                                         f"{m.joint!r} is already used")
+                    routes[aid] = m
+                    continue
+                if entry is None:
+                    entry = routes[aid] = (mask, {})
+                if not isinstance(entry, tuple) or entry[0] != mask:
+                    raise ValueError(f"channel {b.channel!r}: reply id 0x{aid:03X} of "
+                                     f"{m.joint!r} is shared by incompatible protocols")
+                key = a.demux_key()
+                if key in entry[1]:
+                    raise ValueError(f"channel {b.channel!r}: {m.joint!r} and "
+                                     f"{entry[1][key].joint!r} reply on 0x{aid:03X} with the "
+                                     f"same id byte {key:#x}")
+                entry[1][key] = m
+
+    @staticmethod
+    def _filters(b: _Bus) -> list[dict[str, Any]]:
+        seen: dict[tuple, dict] = {}
+        for m in b.motors:
+            for f in m.adapter.reply_filters():
+                seen.setdefault((f["can_id"], f["can_mask"], f.get("extended")), f)
+        return list(seen.values())
+
+    @staticmethod
+    def _check_error_frames_enabled(b: _Bus) -> None:
+        sock = getattr(b.bus, "socket", None)
+        if sock is None:
+            return
+        from can.interfaces.socketcan import constants as k
+        try:
+            mask = sock.getsockopt(k.SOL_CAN_RAW, k.CAN_RAW_ERR_FILTER)
+        except OSError as e:
+            raise BusFault(f"cannot read the CAN error-frame mask: {e}", b.channel) from e
+        if mask & 0x1FF != 0x1FF:
+            raise BusFault(f"CAN error frames are not enabled (mask 0x{mask:X}); a bus "
+                           "that cannot report its errors is unsafe", b.channel)
+
+    # -- properties -------------------------------------------------------------
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return tuple(m.joint for m in self._motors)
+
+    @property
+    def modes(self) -> dict[str, str]:
+        return {m.joint: m.mode.value for m in self._motors}
+
+    @property
+    def stats(self) -> dict[str, MotorStats]:
+        return {m.joint: m.stats for m in self._motors}
+
+    @property
+    def bus_stats(self) -> dict[str, BusStats]:
+        return {b.channel: b.stats for b in self._buses}
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise DriverError("MotorBus is closed")
+
+    def _select(self, joints: Iterable[str] | None) -> list[_Motor]:
+        if joints is None:
+            return list(self._motors)
+        if isinstance(joints, str):
+            joints = [joints]
+        out = []
+        for j in joints:
+            m = self._by_joint.get(j)
+            if m is None:
+                raise KeyError(f"unknown joint {j!r}; known: {', '.join(self.joints)}")
+            out.append(m)
+        return out
+
+    # -- the control cycle --------------------------------------------------------
+    def cycle(self, commands: Sequence[JointCommand | None],
+              timeout_s: float | None = None) -> list[JointState]:
+        self._check_open()
+        motors = self._motors
+        if len(commands) != len(motors):
+            raise ValueError(f"cycle needs {len(motors)} commands, got {len(commands)}")
+        strict = self.safety.strict_limits
+        limited = []
+        # 1. every limit and finiteness check before any frame goes out
+        for m, c in zip(motors, commands):
+            if c is None:
+                if m.mode is Mode.ENABLED:
+                    raise ValueError(f"joint {m.joint!r} is enabled and needs a command")
+                limited.append(None)
+                continue
+            limited.append(clamp_command(m.limits, c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
+                                         c.kd_Nm_s_per_rad, c.tau_ff_Nm, strict, m.joint))
+        # 2. frames
+        for m, r in zip(motors, limited):
+            mode = m.mode
+            if mode is Mode.ENABLED:
+                clamped = m.stats.clamped
+                if r[5]:
+                    for name in r[5]:
+                        clamped[name] = clamped.get(name, 0) + 1
+                p, v, kp, kd, t = m.jmap.to_motor(r[0], r[1], r[2], r[3], r[4])
+                frames, wire = m.adapter.command_frames(p, v, kp, kd, t)
+                if wire:
+                    for name in wire:
+                        key = "wire." + name
+                        clamped[key] = clamped.get(key, 0) + 1
+                m.last_frames = frames
+                m.out = frames
+            elif mode is Mode.DAMPING:
+                m.out = m.adapter.damping_frames(m.kd_damp)
+            else:
+                m.out = m.adapter.query_frames()
+        return self._exchange(self.reply_timeout_s if timeout_s is None else timeout_s)
+
+    def _exchange(self, timeout_s: float, required: bool = True,
+                  check: bool = True) -> list[JointState]:
+        buses = self._buses
+        for b in buses:
+            self._drain(b)
+        for m in self._motors:
+            m.fresh = False
+            m.grace = 0
+            if m.out:
+                m.adapter.begin_exchange()
+                m.awaiting = True
+        send_timeout = self.safety.send_timeout_s
+        for b in buses:
+            send = b.bus.send
+            try:
+                for m in b.motors:
+                    for f in m.out:
+                        send(_to_message(f), send_timeout)
+            except (can.CanError, OSError) as e:
+                b.stats.send_errors += 1
+                b.stats.last_error = f"send failed: {e}"
+                fault = BusFault(f"send failed: {e}", b.channel)
+                self._on_bus_fault(b, fault, send=False)
+                for m in self._motors:
+                    m.awaiting = False
+                raise fault from e
+        deadline = _monotonic() + timeout_s
+        for b in buses:
+            waiting = 0
+            for m in b.motors:
+                if m.awaiting:
+                    waiting += 1
+            recv = b.bus.recv
+            while waiting > 0:
+                remaining = deadline - _monotonic()
+                try:
+                    msg = recv(remaining if remaining > 0.0 else 0.0)
+                except (can.CanError, OSError) as e:
+                    b.stats.recv_errors += 1
+                    fault = BusFault(f"receive failed: {e}", b.channel)
+                    self._on_bus_fault(b, fault, send=False)
+                    for m in self._motors:
+                        m.awaiting = False
+                    raise fault from e
+                if msg is None:
+                    break
+                waiting -= self._dispatch(b, msg)
+        return self._finish(required, check)
+
+    def _drain(self, b: _Bus) -> None:
+        recv = b.bus.recv
+        while True:
+            try:
+                msg = recv(0.0)
+            except (can.CanError, OSError) as e:
+                b.stats.recv_errors += 1
+                fault = BusFault(f"receive failed: {e}", b.channel)
+                self._on_bus_fault(b, fault, send=False)
+                raise fault from e
+            if msg is None:
+                return
+            self._dispatch(b, msg)
+
+    def _dispatch(self, b: _Bus, msg: can.Message) -> int:
+        """Route one received frame; 1 if it completed an awaited reading."""
+        if msg.is_error_frame:
+            b.stats.error_frames += 1
+            b.error = b.stats.last_error = describe_error_frame(msg)
+            return 0
+        aid = msg.arbitration_id
+        route = b.routes.get(aid)
+        if route is None or msg.is_extended_id or msg.is_remote_frame:
+            b.stats.unknown_id += 1
+            return 0
+        data = msg.data
+        if route.__class__ is tuple:
+            if not data:
+                b.stats.unrouted_malformed += 1
+                return 0
+            route = route[1].get(data[0] & route[0])
+            if route is None:
+                b.stats.unknown_id += 1
+                return 0
+        m: _Motor = route
+        try:
+            reading = m.adapter.parse(aid, data)
+        except DriverError as e:  # FrameError
+            m.stats.malformed += 1
+            m.stats.last_frame_error = str(e)
+            return 0
+        if reading is None:
+            return 0
+        m.reading = reading
+        m.t_reply = _monotonic()
+        st = m.stats
+        st.replies += 1
+        if m.awaiting:
+            m.awaiting = False
+            m.fresh = True
+            return 1
+        if m.grace > 0:
+            m.grace -= 1
+        else:
+            st.late += 1
+            st.consecutive_missing = 0
+        return 0
+
+    def _finish(self, required: bool, check: bool) -> list[JointState]:
+        now = _monotonic()
+        faults: list[SafetyFault] = []
+        damp: list[_Motor] = []
+        wd = self.safety.watchdog_cycles
+        soft = self.safety.soft_limits and check
+        states = []
+        for m in self._motors:
+            st = m.stats
+            if m.awaiting:
+                m.awaiting = False
+                if required:
+                    st.missing += 1
+                    st.consecutive_missing += 1
+                    if st.consecutive_missing == wd:
+                        faults.append(WatchdogFault(f"no reply for {wd} cycles", m.joint))
+                        if m.mode is Mode.ENABLED:
+                            damp.append(m)
+            elif m.fresh:
+                st.consecutive_missing = 0
+            m.out = []
+            r = m.reading
+            if r is None:
+                states.append(JointState(_NAN, _NAN, _NAN, None, None, math.inf, False))
+                continue
+            q, qdot, tau = m.jmap.to_joint(r.p_rad, r.v_rad_s, r.t_Nm)
+            states.append(JointState(q, qdot, tau, r.temperature_C, r.error, now - m.t_reply,
+                                     m.fresh))
+            if check and m.fresh and m.mode is Mode.ENABLED:
+                lim = m.limits
+                if soft and not lim.q_min_rad <= q <= lim.q_max_rad:
+                    faults.append(SoftLimitFault(
+                        f"q = {q:.4f} rad outside [{lim.q_min_rad}, {lim.q_max_rad}]", m.joint))
+                    damp.append(m)
+                elif r.fault:
+                    faults.append(MotorErrorFault(
+                        f"motor reports {m.adapter.error_name(r.error)} (code {r.error})",
+                        m.joint, r.error))
+                    damp.append(m)
+        self.last_states = states
+        for b in self._buses:
+            if b.error is not None:
+                text, b.error = b.error, None
+                if self.safety.error_frames_fatal:
+                    faults.append(BusFault(text, b.channel))
+                    damp.extend(m for m in b.motors if m.mode is Mode.ENABLED)
+            try:
+                state = b.bus.state
+            except NotImplementedError:
+                continue
+            if state is can.BusState.ERROR:
+                faults.append(BusFault("controller in error state (bus-off)", b.channel))
+                damp.extend(m for m in b.motors if m.mode is Mode.ENABLED)
+            elif state is can.BusState.PASSIVE:
+                b.stats.passive_states += 1
+        if faults:
+            self._damp_now(damp)
+            self.faults.extend(faults)
+            first = faults[0]
+            first.also = faults[1:]
+            raise first
+        return states
+
+    def _on_bus_fault(self, b: _Bus, fault: BusFault, send: bool = True) -> None:
+        self.faults.append(fault)
+        for m in b.motors:
+            if m.mode is Mode.ENABLED:
+                m.mode = Mode.DAMPING
+        if send:
+            self._damp_now(b.motors)
+
+    def _damp_now(self, motors: Iterable[_Motor]) -> None:
+        """Switch to damping and send it at once (best effort, no waiting)."""
+        for m in motors:
+            m.mode = Mode.DAMPING
+            b = m.bus
+            if b.dead:
+                continue
+            try:
+                for f in m.adapter.damping_frames(m.kd_damp):
+                    b.bus.send(_to_message(f), self.safety.send_timeout_s)
+                m.grace += 1  # its reply comes between exchanges: not late
+            except (can.CanError, OSError) as e:
+                b.stats.send_errors += 1
+                b.stats.last_error = f"send failed: {e}"
+
+    # -- lifecycle --------------------------------------------------------------
+    def _run(self, motors: list[_Motor], frames_of: Callable[[_Motor], list[Frame]],
+             timeout_s: float | None = None, required: bool = True, check: bool = False
+             ) -> list[JointState]:
+        selected = set(id(m) for m in motors)
+        for m in self._motors:
+            m.out = frames_of(m) if id(m) in selected else []
+        return self._exchange(self.reply_timeout_s if timeout_s is None else timeout_s,
+                              required, check)
+
+    def enable(self, joints: Iterable[str] | None = None,
+               timeout_s: float | None = None) -> list[JointState]:
+        """Enter motor mode without the initial kick (see module docstring)."""
+        self._check_open()
+        targets = [m for m in self._select(joints) if m.mode is not Mode.ENABLED]
+        if not targets:
+            return self.last_states
+        timeout = max(self.reply_timeout_s, 0.002) if timeout_s is None else timeout_s
+        # 1. zero-gain query until every target has answered
+        todo = list(targets)
+        for _ in range(self.safety.enable_retries):
+            self._run(todo, lambda m: m.adapter.query_frames(), timeout, required=False)
+            todo = [m for m in todo if not m.fresh]
+            if not todo:
+                break
+        if todo:
+            raise WatchdogFault("no reply to the query before enable", todo[0].joint)
+        # 2. soft limits: never enable a joint that is already outside them
+        if self.safety.soft_limits:
+            for m in targets:
+                q = m.jmap.to_joint(m.reading.p_rad, 0.0, 0.0)[0]
+                if not m.limits.q_min_rad <= q <= m.limits.q_max_rad:
+                    raise SoftLimitFault(f"q = {q:.4f} rad outside [{m.limits.q_min_rad}, "
+                                         f"{m.limits.q_max_rad}]: not enabling", m.joint)
+        # 3. motor mode; replies (if the protocol sends any) refresh the position
+        self._run(targets, lambda m: m.adapter.enable_frames(), timeout, required=False)
+        # 4. first command: hold the measured position with zero gains
+        self._run(targets, lambda m: m.adapter.hold_frames(m.reading), timeout,
+                  required=False)
+        silent = [m for m in targets if not m.fresh]
+        for m in targets:
+            m.last_frames = None
+            m.stats.consecutive_missing = 0
+            if m not in silent:
+                m.mode = Mode.ENABLED
+                m.last_frames = m.adapter.hold_frames(m.reading)
+        if silent:
+            self._run(silent, lambda m: m.adapter.disable_frames(), timeout, required=False)
+            raise WatchdogFault("no reply to the first command after enable", silent[0].joint)
+        return self.last_states
+
+    def disable(self, joints: Iterable[str] | None = None) -> list[JointState]:
+        self._check_open()
+        motors = self._select(joints)
+        for m in motors:
+            m.mode = Mode.DISABLED
+            m.last_frames = None
+        return self._run(motors, lambda m: m.adapter.disable_frames(), required=False)
+
+    def damp(self, joints: Iterable[str] | None = None) -> list[JointState]:
+        self._check_open()
+        motors = self._select(joints)
+        for m in motors:
+            m.mode = Mode.DAMPING
+        return self._run(motors, lambda m: m.adapter.damping_frames(m.kd_damp), required=False)
+
+    def query(self, timeout_s: float | None = None) -> list[JointState]:
+        self._check_open()
+        return self._run(self._motors, _Motor.mode_frames, timeout_s, required=True,
+                         check=True)
+
+    def set_zero(self, joint: str, settle_s: float | None = None) -> JointState:
+        """Make the motor's current position its zero; wait for it and re-read."""
+        self._check_open()
+        (m,) = self._select([joint])
+        if m.mode is Mode.ENABLED:
+            raise DriverError(f"joint {joint!r} is enabled: damp() or disable() it first")
+        frames = m.adapter.zero_frames()  # raises for protocols without set-zero
+        self._run([m], lambda _: frames, required=False)
+        settle = self.safety.zero_settle_s if settle_s is None else settle_s
+        t_end = _monotonic() + settle
+        while True:  # the driver needs time; meanwhile, keep its replies out of the counts
+            left = t_end - _monotonic()
+            if left <= 0:
+                break
+            time.sleep(min(left, 0.01))
+            m.grace += 1
+            self._drain(m.bus)
+        m.grace = 0
+        tol = self.safety.zero_tolerance_rad
+        for _ in range(self.safety.enable_retries):
+            self._run([m], _Motor.mode_frames, max(self.reply_timeout_s, 0.002),
+                      required=False)
+            if m.fresh:
+                if abs(m.reading.p_rad) <= tol:
+                    return self.last_states[m.index]
+                raise DriverError(f"joint {joint!r}: set zero not confirmed, motor reads "
+                                  f"{m.reading.p_rad:.4f} rad (tolerance {tol})")
+        raise WatchdogFault("no reply after set zero", joint)
+
+    # -- the safe stop ------------------------------------------------------------
+    def close(self) -> None:
+        """Damping then disable for every motor on every bus; then shut down."""
+        if self._closed:
+            return
+        self._closed = True
+        _open_buses.discard(self)
+        with signals_deferred():
+            self._safe_stop()
+            for b in self._buses:
+                try:
+                    b.bus.shutdown()
+                except Exception as e:  # keep closing the others
+                    self.close_errors.append(f"{b.channel}: shutdown failed: {e}")
+        for text in self.close_errors:
+            log.error("MotorBus.close: %s", text)
+
+    def _broadcast(self, frames_of: Callable[[_Motor], list[Frame]], what: str) -> None:
+        timeout = self.safety.send_timeout_s
+        for b in self._buses:
+            if b.dead:
+                continue
+            try:
+                for m in b.motors:
+                    for f in frames_of(m):
+                        b.bus.send(_to_message(f), timeout)
+            except Exception as e:  # CanError, OSError, a closed bus...
+                b.dead = True
+                b.stats.send_errors += 1
+                self.close_errors.append(f"{b.channel}: {what} failed: {e}")
+
+    def _safe_stop(self) -> None:
+        for m in self._motors:
+            m.mode = Mode.DAMPING
+        self._broadcast(lambda m: m.adapter.damping_frames(m.kd_damp), "damping")
+        hold = self.safety.damp_hold_s
+        t_end = _monotonic() + hold
+        while hold > 0:
+            left = t_end - _monotonic()
+            if left <= 0:
+                break
+            time.sleep(min(left, 0.01))
+            if _monotonic() < t_end:  # keep the damping alive on drivers with a timeout
+                self._broadcast(lambda m: m.adapter.damping_frames(m.kd_damp), "damping")
+        self._broadcast(lambda m: m.adapter.disable_frames(), "disable")
+        for m in self._motors:
+            m.mode = Mode.DISABLED
+
+    def __enter__(self) -> "MotorBus":
+        if self.handle_signals:
+            self._signals_cm = shutdown_signals()
+            self._signals_cm.__enter__()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            self.close()
+        finally:
+            cm, self._signals_cm = self._signals_cm, None
+            if cm is not None:
+                cm.__exit__(None, None, None)
+
+    def __del__(self) -> None:
+        try:
+            if not self._closed:
+                log.warning("MotorBus was never closed: safe-stopping it now")
+                self.close()
+        except Exception:
+            pass
+
+
+# -- command line ---------------------------------------------------------------
+
+def add_bus_arguments(parser, default_interface: str = "socketcan") -> None:
+    """The python-can style bus options: -i/--interface, -c/--channel, -b/--bitrate."""
+    g = parser.add_argument_group("CAN bus")
+    g.add_argument("-i", "--interface", default=default_interface, metavar="NAME",
+                   help="python-can interface: socketcan, virtual, pcan, slcan, gs_usb, ... "
+                        f"(default {default_interface})")
+    g.add_argument("-c", "--channel", action="append", default=None, metavar="[NAME=]CHANNEL",
+                   help="bus channel, e.g. can0 or vcan0; NAME=CHANNEL renames one bus of the "
+                        "joint map (repeat for several buses)")
+    g.add_argument("-b", "--bitrate", type=int, default=None, metavar="BIT/S",
+                   help="bitrate in bit/s, e.g. 1000000 (default: leave the interface as is)")
+
+
+def channel_map(values: Sequence[str] | None, config_channels: Sequence[str]
+                ) -> dict[str, str]:
+    """Turn ``-c`` values into {config channel: real channel}.
+
+    A bare CHANNEL is only allowed when the joint map has exactly one bus.
+    """
+    out: dict[str, str] = {}
+    for v in values or ():
+        name, sep, real = v.partition("=")
+        if sep:
+            if name not in config_channels:
+                raise ValueError(f"-c {v}: no bus {name!r} in the joint map "
+                                 f"(buses: {', '.join(config_channels)})")
+            out[name] = real
+        else:
+            if len(config_channels) != 1:
+                raise ValueError(f"-c {v}: the joint map has {len(config_channels)} buses "
+                                 f"({', '.join(config_channels)}); use NAME=CHANNEL")
+            out[config_channels[0]] = v
+    return out

@@ -1,0 +1,144 @@
+"""The protocol adapter interface: one motor's frames <-> motor-side values.
+
+A codec module (``mit``, ``odrive``) holds pure pack/unpack functions for one
+wire protocol and, at its end, one adapter class deriving from ``Protocol``.
+The bus (``drivers.bus.MotorBus``) only ever talks to adapters; it never looks
+inside a payload.  This module, like the codecs, imports nothing from ``can``
+and does no I/O.  Everything here is MOTOR side (before the gearbox): the
+joint<->motor conversion lives in ``drivers.motor`` and nowhere else.
+
+Public API::
+
+    Frame(arbitration_id, data=b"", is_remote=False, dlc=None)   NamedTuple
+        one CAN frame to send; always an 11-bit id (is_extended_id=False on the
+        wire).  dlc only matters for remote frames (data empty).
+    MotorReading(p_rad, v_rad_s, t_Nm, temperature_C=None, error=None,
+                 fault=False)                                    NamedTuple
+        one motor's state from its reply frame(s), motor side.  ``error`` is
+        the raw error/status code, ``fault`` whether that code is a fault.
+    NO_CLAMP = frozenset()                  what command_frames returns when
+                                            nothing was clamped
+    class Protocol(ABC)                     one instance per motor
+        name: str                           registry name ("mit", "odrive")
+        demux_mask: int | None              see "routing" below
+        __init__(spec)                      spec: drivers.motor.MotorSpec
+        reply_ids() -> tuple[int, ...]      arbitration ids it replies on
+        demux_key() -> int | None           data[0] & demux_mask of its replies
+        reply_filters() -> list[dict]       python-can filters, one per reply id
+        command_frames(p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm)
+            -> (list[Frame], frozenset[str])   frames + names of clamped fields
+        enable_frames() / disable_frames() / zero_frames() / query_frames()
+        hold_frames(reading)                first command after enable: hold
+                                            the measured position, zero gains
+        damping_frames(kd)                  kp = 0, kd, t_ff = 0
+        begin_exchange()                    called before frames go out; resets
+                                            per-exchange reply bookkeeping
+        parse(arbitration_id, data) -> MotorReading | None
+            None: frame accepted but no complete reading yet (e.g. an ODrive
+            heartbeat); raises drivers.errors.FrameError when malformed.
+        error_name(code) -> str
+
+Routing: the bus maps a reply's arbitration id to the motor.  When several
+motors reply on the same id (MIT: every motor answers to the master id and
+puts its own id in data[0]), the adapter sets ``demux_mask`` and the bus
+routes on ``(arbitration_id, data[0] & demux_mask)``.
+
+Command values are floats, not a dataclass, because ``command_frames`` runs
+once per motor per control tick; ``drivers.protocols.mit.MitCommand`` is the
+plain-data form of the same five values.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, NamedTuple
+
+NO_CLAMP: frozenset[str] = frozenset()
+
+
+class Frame(NamedTuple):
+    """One frame to send (standard 11-bit id, never extended)."""
+
+    arbitration_id: int
+    data: bytes = b""
+    is_remote: bool = False
+    dlc: int | None = None
+
+
+class MotorReading(NamedTuple):
+    """One motor's measured state, motor side, as decoded from its replies."""
+
+    p_rad: float
+    v_rad_s: float
+    t_Nm: float
+    temperature_C: float | None = None
+    error: int | None = None
+    fault: bool = False
+
+
+class Protocol(ABC):
+    """Adapter between one motor's wire protocol and motor-side values."""
+
+    name: ClassVar[str] = "?"
+    demux_mask: ClassVar[int | None] = None
+
+    def __init__(self, spec: Any) -> None:
+        self.spec = spec
+
+    # -- routing -------------------------------------------------------------
+    @abstractmethod
+    def reply_ids(self) -> tuple[int, ...]:
+        """Arbitration ids this motor's replies arrive on."""
+
+    def demux_key(self) -> int | None:
+        """``data[0] & demux_mask`` of this motor's replies (None: not used)."""
+        return None
+
+    def reply_filters(self) -> list[dict[str, Any]]:
+        """python-can receive filters, one exact-id filter per reply id."""
+        return [{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                for i in self.reply_ids()]
+
+    # -- frames to send ------------------------------------------------------
+    @abstractmethod
+    def command_frames(self, p_des_rad: float, v_des_rad_s: float, kp: float,
+                       kd: float, t_ff_Nm: float
+                       ) -> tuple[list[Frame], frozenset[str]]:
+        """Frames for one motor-side command; raises EncodeError on NaN/inf."""
+
+    @abstractmethod
+    def enable_frames(self) -> list[Frame]:
+        """Enter the closed-loop / motor mode."""
+
+    @abstractmethod
+    def disable_frames(self) -> list[Frame]:
+        """Leave motor mode: the motor goes limp."""
+
+    @abstractmethod
+    def zero_frames(self) -> list[Frame]:
+        """Set the current position as the motor's zero (may be unsupported)."""
+
+    @abstractmethod
+    def query_frames(self) -> list[Frame]:
+        """Frames that make the motor reply without applying torque."""
+
+    def hold_frames(self, reading: MotorReading | None) -> list[Frame]:
+        """The first command after enable: measured position, zero gains."""
+        p = reading.p_rad if reading is not None else 0.0
+        return self.command_frames(p, 0.0, 0.0, 0.0, 0.0)[0]
+
+    def damping_frames(self, kd: float) -> list[Frame]:
+        """Damping mode: kp = 0, kd (motor side), t_ff = 0, v_des = 0."""
+        return self.command_frames(0.0, 0.0, 0.0, kd, 0.0)[0]
+
+    # -- replies -------------------------------------------------------------
+    def begin_exchange(self) -> None:
+        """Reset per-exchange reply bookkeeping (default: nothing to reset)."""
+
+    @abstractmethod
+    def parse(self, arbitration_id: int, data: bytes | bytearray
+              ) -> MotorReading | None:
+        """Decode one reply frame routed to this motor."""
+
+    def error_name(self, code: int | None) -> str:
+        return "none" if not code else f"error {code}"

@@ -1,0 +1,439 @@
+"""MIT Mini Cheetah protocol: pure codec (bytes <-> values, no I/O) + adapter.
+
+Used by both sides: the host driver (``encode_command``, ``decode_reply``) and
+the emulator (``decode_command``, ``encode_reply``).  Imports only the standard
+library and ``drivers.protocols.base`` / ``drivers.errors`` (equally pure).
+All values are MOTOR side, as packed on the wire (after the actuator's own
+gearbox, before any external reduction to the joint).
+
+Wire format (bgkatz motorcontrol; T-Motor / CubeMars AK "MIT mode"; Damiao)
+---------------------------------------------------------------------------
+11-bit ids.  Command to the motor's CAN id, DLC 8, big-endian bit packing::
+
+    [p15:8][p7:0][v11:4][v3:0|kp11:8][kp7:0][kd11:4][kd3:0|t11:8][t7:0]
+
+p 16 bit, v/kp/kd/t_ff 12 bit.  Each field scales linearly over its range::
+
+    u = round_half_up((x - min) * (2**bits - 1) / (max - min))    (encode)
+    x = u * (max - min) / (2**bits - 1) + min                     (decode)
+
+so a decoded value is within half a step ``(max - min) / (2**bits - 1) / 2``
+of the encoded one.  (bgkatz firmware truncates instead of rounding, so its
+own packing can differ from ours by one LSB; the decode is identical.)
+
+Reply to the master id (default 0), ``layout`` (``reply_layout`` in config):
+
+* ``"ak"`` (bgkatz, T-Motor AK v1: DLC 6; CubeMars AK v2+: DLC 8)::
+
+      [id][p15:8][p7:0][v11:4][v3:0|t11:8][t7:0]  +  [temperature][error]
+
+  temperature: signed int8, degC (the CubeMars manual documents the same
+  byte as int8 -20..127 degC; readers that take it unsigned agree on 0..127).
+  error: ``MIT_ERRORS`` (CubeMars AK manual v1.0.8 section 5; 0 = no fault).
+* ``"damiao"`` (Damiao DM-J series), always DLC 8::
+
+      [ERR7:4|id3:0][p15:8][p7:0][v11:4][v3:0|t11:8][t7:0][T_MOS][T_rotor]
+
+  ERR is a status nibble, ``DAMIAO_STATUS``: 0 disabled, 1 enabled, 8..14
+  faults.  Only the low 4 bits of the motor id are echoed.  Both
+  temperatures are unsigned degC; ``temperature_C`` is T_MOS,
+  ``temperature_rotor_C`` the rotor.
+
+Special frames (8 bytes, motor id): ``FF FF FF FF FF FF FF xx`` with xx = FC
+enter motor mode, FD exit, FE set zero (not persistent on many firmwares),
+FB clear error (Damiao only).  The driver replies to them like to a command.
+A command whose packing would collide with one of them (p, v, kp, kd at
+their maxima and t_ff raw 0xFFB..0xFFE) is sent with t_ff raw 0xFFA and
+reported as clamped ("t_ff").
+
+Hand-computed vectors (AK80-9 v2 ranges: p +-12.5, v +-50, kp 0..500,
+kd 0..5, t +-18) are derived bit by bit in tests/drivers/test_mit_codec.py.
+
+Public API::
+
+    P_BITS, V_BITS, KP_BITS, KD_BITS, T_BITS = 16, 12, 12, 12, 12
+    @dataclass(frozen) MitRanges(p_min_rad, p_max_rad, v_min_rad_s, v_max_rad_s,
+                                 kp_min, kp_max, kd_min, kd_max, t_min_Nm, t_max_Nm)
+        .step(field) -> float          one quantisation step of "p_des", "v_des",
+                                       "kp", "kd", "t_ff" (the reply's p/v/t use
+                                       the p_des/v_des/t_ff steps)
+    @dataclass(frozen) MitCommand(p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm)
+    @dataclass(frozen) MitReply(motor_id, p_rad, v_rad_s, t_Nm,
+                                temperature_C=None, error=None,
+                                temperature_rotor_C=None)
+    class Special(IntEnum): ENTER_MOTOR_MODE=0xFC, EXIT_MOTOR_MODE=0xFD,
+                            SET_ZERO=0xFE, CLEAR_ERROR=0xFB   (.frame -> bytes)
+    class ReplyLayout(str, Enum): AK="ak", DAMIAO="damiao"
+    MIT_ERRORS: dict[int, str];  DAMIAO_STATUS: dict[int, str]
+    is_fault(error, layout) -> bool;  error_name(error, layout) -> str
+    encode_command(cmd, ranges) -> (bytes, frozenset[str])   8 bytes + clamped
+    pack_command(p, v, kp, kd, t, ranges) -> (bytes, frozenset[str])  same, floats
+    decode_command(data, ranges) -> MitCommand | Special      (server side)
+    encode_reply(reply, ranges, dlc=8, layout="ak") -> bytes   (server side)
+    decode_reply(data, ranges, layout="ak", arbitration_id=None) -> MitReply
+    special_frame(kind) -> bytes;  is_special(data) -> Special | None
+    class MitProtocol(Protocol)    adapter, registered as "mit"
+
+Clamping: out-of-range command values are clamped to the range and the field
+names ("p_des", "v_des", "kp", "kd", "t_ff") are returned.  NaN, inf or a
+non-number raises ``EncodeError`` naming the field; no bytes are produced.
+Decoding rejects a wrong DLC with ``FrameError`` naming the DLC and the
+expected one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum, IntEnum
+
+from drivers.errors import EncodeError, FrameError
+from drivers.protocols.base import NO_CLAMP, Frame, MotorReading, Protocol
+
+P_BITS, V_BITS, KP_BITS, KD_BITS, T_BITS = 16, 12, 12, 12, 12
+
+# field -> (MitRanges attribute of min, of max, bits).  The one table that both
+# pack and unpack read.
+FIELDS: dict[str, tuple[str, str, int]] = {
+    "p_des": ("p_min_rad", "p_max_rad", P_BITS),
+    "v_des": ("v_min_rad_s", "v_max_rad_s", V_BITS),
+    "kp": ("kp_min", "kp_max", KP_BITS),
+    "kd": ("kd_min", "kd_max", KD_BITS),
+    "t_ff": ("t_min_Nm", "t_max_Nm", T_BITS),
+}
+
+MIT_ERRORS: dict[int, str] = {
+    0: "none",
+    1: "over-temperature",
+    2: "over-current",
+    3: "over-voltage",
+    4: "under-voltage",
+    5: "encoder fault",
+    6: "phase current unbalance (hardware may be damaged)",
+}
+
+DAMIAO_STATUS: dict[int, str] = {
+    0x0: "disabled",
+    0x1: "enabled",
+    0x8: "over-voltage",
+    0x9: "under-voltage",
+    0xA: "over-current",
+    0xB: "MOS over-temperature",
+    0xC: "rotor over-temperature",
+    0xD: "communication lost",
+    0xE: "overload",
+}
+
+
+class ReplyLayout(str, Enum):
+    AK = "ak"
+    DAMIAO = "damiao"
+
+
+class Special(IntEnum):
+    """The last byte of the special frames ``FF x7 + value``."""
+
+    CLEAR_ERROR = 0xFB  # Damiao only
+    ENTER_MOTOR_MODE = 0xFC
+    EXIT_MOTOR_MODE = 0xFD
+    SET_ZERO = 0xFE
+
+    @property
+    def frame(self) -> bytes:
+        return b"\xff" * 7 + bytes((self.value,))
+
+
+def special_frame(kind: Special) -> bytes:
+    return Special(kind).frame
+
+
+def is_special(data: bytes | bytearray) -> Special | None:
+    """The special frame ``data`` is, or None."""
+    if len(data) == 8 and data[:7] == b"\xff" * 7 and 0xFB <= data[7] <= 0xFE:
+        return Special(data[7])
+    return None
+
+
+def is_fault(error: int | None, layout: ReplyLayout | str = ReplyLayout.AK) -> bool:
+    if error is None:
+        return False
+    if ReplyLayout(layout) is ReplyLayout.DAMIAO:
+        return error not in (0x0, 0x1)
+    return error != 0
+
+
+def error_name(error: int | None, layout: ReplyLayout | str = ReplyLayout.AK) -> str:
+    if error is None:
+        return "none"
+    table = DAMIAO_STATUS if ReplyLayout(layout) is ReplyLayout.DAMIAO else MIT_ERRORS
+    return table.get(error, f"unknown error code {error}")
+
+
+@dataclass(frozen=True)
+class MitRanges:
+    """Packing ranges of one actuator model and firmware version (motor side).
+
+    They come from the actuator catalogue (config), never from code.
+    """
+
+    p_min_rad: float
+    p_max_rad: float
+    v_min_rad_s: float
+    v_max_rad_s: float
+    kp_min: float
+    kp_max: float
+    kd_min: float
+    kd_max: float
+    t_min_Nm: float
+    t_max_Nm: float
+    # per field: (min, max, (2**bits-1)/(max-min), (max-min)/(2**bits-1), 2**bits-1)
+    _scale: dict = field(init=False, repr=False, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        scale = {}
+        for name, (lo_attr, hi_attr, bits) in FIELDS.items():
+            lo, hi = getattr(self, lo_attr), getattr(self, hi_attr)
+            for attr, v in ((lo_attr, lo), (hi_attr, hi)):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) \
+                        or not math.isfinite(v):
+                    raise ValueError(f"MitRanges.{attr} must be a finite number, got {v!r}")
+            if not lo < hi:
+                raise ValueError(f"MitRanges: {lo_attr} ({lo}) must be < {hi_attr} ({hi})")
+            umax = (1 << bits) - 1
+            scale[name] = (float(lo), float(hi), umax / (hi - lo), (hi - lo) / umax, umax)
+        object.__setattr__(self, "_scale", scale)
+
+    def step(self, field_name: str) -> float:
+        """One quantisation step of a field ("p_des", "v_des", "kp", "kd", "t_ff")."""
+        return self._scale[field_name][3]
+
+
+@dataclass(frozen=True)
+class MitCommand:
+    """One MIT command, motor side (what the 8 command bytes mean)."""
+
+    p_des_rad: float = 0.0
+    v_des_rad_s: float = 0.0
+    kp: float = 0.0
+    kd: float = 0.0
+    t_ff_Nm: float = 0.0
+
+
+@dataclass(frozen=True)
+class MitReply:
+    """One MIT reply, motor side."""
+
+    motor_id: int
+    p_rad: float
+    v_rad_s: float
+    t_Nm: float
+    temperature_C: float | None = None
+    error: int | None = None
+    temperature_rotor_C: float | None = None
+
+
+def _quantise(name: str, x: float, sc: tuple, clamped: list | None) -> int:
+    lo, hi, k, _, umax = sc
+    if not lo <= x <= hi:  # also true for NaN
+        try:
+            finite = math.isfinite(x)
+        except TypeError:
+            raise EncodeError(name, x, "not a number") from None
+        if not finite:
+            raise EncodeError(name, x)
+        if clamped is not None:
+            clamped.append(name)
+        x = lo if x < lo else hi
+    u = int((x - lo) * k + 0.5)
+    return umax if u > umax else u
+
+
+def _unquantise(u: int, sc: tuple) -> float:
+    return u * sc[3] + sc[0]
+
+
+def pack_command(p_des_rad: float, v_des_rad_s: float, kp: float, kd: float,
+                 t_ff_Nm: float, ranges: MitRanges) -> tuple[bytes, frozenset[str]]:
+    """``encode_command`` on plain floats (the per-tick path)."""
+    s = ranges._scale
+    clamped: list[str] = []
+    try:
+        p = _quantise("p_des", p_des_rad, s["p_des"], clamped)
+        v = _quantise("v_des", v_des_rad_s, s["v_des"], clamped)
+        kpu = _quantise("kp", kp, s["kp"], clamped)
+        kdu = _quantise("kd", kd, s["kd"], clamped)
+        t = _quantise("t_ff", t_ff_Nm, s["t_ff"], clamped)
+    except TypeError as e:  # e.g. None: comparisons fail before isfinite
+        raise EncodeError("command", (p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm),
+                          f"not a number ({e})") from None
+    if p == 0xFFFF and v == 0xFFF and kpu == 0xFFF and kdu == 0xFFF and 0xFFB <= t <= 0xFFE:
+        t = 0xFFA  # would read as a special frame (FF x7 + FB..FE)
+        clamped.append("t_ff")
+    data = bytes((p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (kpu >> 8), kpu & 0xFF,
+                  kdu >> 4, ((kdu & 0xF) << 4) | (t >> 8), t & 0xFF))
+    return data, (frozenset(clamped) if clamped else NO_CLAMP)
+
+
+def encode_command(cmd: MitCommand, ranges: MitRanges) -> tuple[bytes, frozenset[str]]:
+    """8 command bytes and the names of the fields that were clamped."""
+    return pack_command(cmd.p_des_rad, cmd.v_des_rad_s, cmd.kp, cmd.kd, cmd.t_ff_Nm, ranges)
+
+
+def decode_command(data: bytes | bytearray, ranges: MitRanges,
+                   arbitration_id: int | None = None) -> MitCommand | Special:
+    """Server side: a command frame's values, or the special frame it is."""
+    if len(data) != 8:
+        raise FrameError(f"MIT command needs 8 bytes, got {len(data)}",
+                         arbitration_id, len(data))
+    special = is_special(data)
+    if special is not None:
+        return special
+    s = ranges._scale
+    p = (data[0] << 8) | data[1]
+    v = (data[2] << 4) | (data[3] >> 4)
+    kpu = ((data[3] & 0xF) << 8) | data[4]
+    kdu = (data[5] << 4) | (data[6] >> 4)
+    t = ((data[6] & 0xF) << 8) | data[7]
+    return MitCommand(_unquantise(p, s["p_des"]), _unquantise(v, s["v_des"]),
+                      _unquantise(kpu, s["kp"]), _unquantise(kdu, s["kd"]),
+                      _unquantise(t, s["t_ff"]))
+
+
+def _byte(name: str, x: float | None, lo: int, hi: int) -> int:
+    if x is None:
+        return 0
+    try:
+        finite = math.isfinite(x)
+    except TypeError:
+        raise EncodeError(name, x, "not a number") from None
+    if not finite:
+        raise EncodeError(name, x)
+    u = int(math.floor(x + 0.5))
+    return lo if u < lo else hi if u > hi else u
+
+
+def encode_reply(reply: MitReply, ranges: MitRanges, dlc: int = 8,
+                 layout: ReplyLayout | str = ReplyLayout.AK) -> bytes:
+    """Server side: the reply bytes (values clamped to the ranges)."""
+    layout = ReplyLayout(layout)
+    s = ranges._scale
+    p = _quantise("p", reply.p_rad, s["p_des"], None)
+    v = _quantise("v", reply.v_rad_s, s["v_des"], None)
+    t = _quantise("t", reply.t_Nm, s["t_ff"], None)
+    body = bytes((p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (t >> 8), t & 0xFF))
+    if layout is ReplyLayout.DAMIAO:
+        if dlc != 8:
+            raise EncodeError("dlc", dlc, "Damiao replies are 8 bytes")
+        status = _byte("error", reply.error, 0, 0xF)
+        head = bytes((((status << 4) | (reply.motor_id & 0xF)),))
+        tail = bytes((_byte("temperature_C", reply.temperature_C, 0, 255),
+                      _byte("temperature_rotor_C", reply.temperature_rotor_C, 0, 255)))
+        return head + body + tail
+    if not 0 <= reply.motor_id <= 0xFF:
+        raise EncodeError("motor_id", reply.motor_id, "must fit in one byte")
+    head = bytes((reply.motor_id,))
+    if dlc == 6:
+        return head + body
+    if dlc != 8:
+        raise EncodeError("dlc", dlc, "MIT replies are 6 or 8 bytes")
+    temp = _byte("temperature_C", reply.temperature_C, -128, 127) & 0xFF
+    return head + body + bytes((temp, _byte("error", reply.error, 0, 255)))
+
+
+def decode_reply(data: bytes | bytearray, ranges: MitRanges,
+                 layout: ReplyLayout | str = ReplyLayout.AK,
+                 arbitration_id: int | None = None) -> MitReply:
+    """Host side: a reply frame's values."""
+    n = len(data)
+    damiao = layout is ReplyLayout.DAMIAO or layout == "damiao"
+    if damiao:
+        if n != 8:
+            raise FrameError(f"MIT reply (damiao layout) needs 8 bytes, got {n}",
+                             arbitration_id, n)
+    elif n != 6 and n != 8:
+        if layout not in (ReplyLayout.AK, "ak"):
+            ReplyLayout(layout)  # raises ValueError naming the bad layout
+        raise FrameError(f"MIT reply needs 6 or 8 bytes, got {n}", arbitration_id, n)
+    s = ranges._scale
+    p = _unquantise((data[1] << 8) | data[2], s["p_des"])
+    v = _unquantise((data[3] << 4) | (data[4] >> 4), s["v_des"])
+    t = _unquantise(((data[4] & 0xF) << 8) | data[5], s["t_ff"])
+    if damiao:
+        return MitReply(data[0] & 0xF, p, v, t, float(data[6]), data[0] >> 4, float(data[7]))
+    if n == 6:
+        return MitReply(data[0], p, v, t)
+    temp = data[6] - 256 if data[6] > 127 else data[6]
+    return MitReply(data[0], p, v, t, float(temp), data[7])
+
+
+# --- adapter ----------------------------------------------------------------
+
+
+class MitProtocol(Protocol):
+    """One MIT-protocol motor: ``spec.motor_id``, ``spec.master_id``,
+    ``spec.mit_ranges``, ``spec.reply_dlc`` (6 or 8) and ``spec.reply_layout``
+    ("ak" default, or "damiao").
+
+    query_frames is a zero-gain, zero-torque command: the firmware answers it
+    and, in rest mode, only stores it (bgkatz applies commands in motor mode
+    only); in motor mode it makes the motor limp.  Sending it before
+    ENTER_MOTOR_MODE also clears the firmware's stored command, which is what
+    removes the "initial kick" on enable.
+    """
+
+    name = "mit"
+
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
+        ranges = getattr(spec, "mit_ranges", None)
+        if not isinstance(ranges, MitRanges):
+            raise ValueError(f"joint {spec.joint!r}: protocol 'mit' needs mit_ranges")
+        self.ranges = ranges
+        self.motor_id = int(spec.motor_id)
+        self.master_id = int(getattr(spec, "master_id", 0))
+        self.layout = ReplyLayout(getattr(spec, "reply_layout", "ak") or "ak")
+        self.reply_dlc = 8 if self.layout is ReplyLayout.DAMIAO else int(spec.reply_dlc)
+        if not 0 <= self.motor_id <= 0x7FF or not 0 <= self.master_id <= 0x7FF:
+            raise ValueError(f"joint {spec.joint!r}: MIT ids must be 11-bit")
+        if self.reply_dlc not in (6, 8):
+            raise ValueError(f"joint {spec.joint!r}: reply_dlc must be 6 or 8")
+        self.demux_mask = 0x0F if self.layout is ReplyLayout.DAMIAO else 0xFF
+        mid = self.motor_id
+        self._enter = [Frame(mid, Special.ENTER_MOTOR_MODE.frame)]
+        self._exit = [Frame(mid, Special.EXIT_MOTOR_MODE.frame)]
+        self._zero = [Frame(mid, Special.SET_ZERO.frame)]
+        self._query = [Frame(mid, pack_command(0.0, 0.0, 0.0, 0.0, 0.0, ranges)[0])]
+
+    def reply_ids(self) -> tuple[int, ...]:
+        return (self.master_id,)
+
+    def demux_key(self) -> int:
+        return self.motor_id & self.demux_mask
+
+    def command_frames(self, p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm):
+        data, clamped = pack_command(p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm, self.ranges)
+        return [Frame(self.motor_id, data)], clamped
+
+    def enable_frames(self):
+        return self._enter
+
+    def disable_frames(self):
+        return self._exit
+
+    def zero_frames(self):
+        return self._zero
+
+    def query_frames(self):
+        return self._query
+
+    def parse(self, arbitration_id, data):
+        if len(data) != self.reply_dlc:
+            raise FrameError(f"MIT reply from motor {self.motor_id} needs "
+                             f"{self.reply_dlc} bytes (reply_dlc in config), got {len(data)}",
+                             arbitration_id, len(data))
+        r = decode_reply(data, self.ranges, self.layout, arbitration_id)
+        return MotorReading(r.p_rad, r.v_rad_s, r.t_Nm, r.temperature_C, r.error,
+                            is_fault(r.error, self.layout))
+
+    def error_name(self, code):
+        return error_name(code, self.layout)
