@@ -70,7 +70,7 @@ class MotorPeer(threading.Thread):
         self.delay_s: dict[int, float] = {}   # per id reply delay
         self.malformed: set[int] = set()      # ids whose replies are cut to 3 bytes
         self._record = open(record_path, "a", buffering=1) if record_path else None
-        self._stop = threading.Event()
+        self._halt = threading.Event()
         self._lock = threading.Lock()
         self.replies_sent = 0
 
@@ -97,7 +97,7 @@ class MotorPeer(threading.Thread):
 
     # -- thread ----------------------------------------------------------------
     def stop(self, timeout: float = 2.0) -> None:
-        self._stop.set()
+        self._halt.set()
         if self.ident is not None:
             self.join(timeout)
         try:
@@ -110,7 +110,7 @@ class MotorPeer(threading.Thread):
         while True:
             msg = self.bus.recv(0.005)
             if msg is None:
-                if self._stop.is_set():
+                if self._halt.is_set():
                     return
                 continue
             rec = Recorded(time.monotonic(), msg.arbitration_id, bytes(msg.data),
