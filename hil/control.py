@@ -5,7 +5,11 @@ sagittal x-z plane of the world frame (foot below the hip: P_z = -leg length), J
 
 Symbols (the paper's, signs corrected in DESIGN.md):
   F      ground reaction force the leg must produce (N), eq. 11
-  tau_d  desired joint torque = -J^T F                                  (eq. 11 -> joints)
+  tau_d  desired joint torque = -J^T F + g(q)                          (eq. 11 -> joints)
+         g(q) are the links' own gravity torques: with m the whole mass in eq. 11 the foot then
+         carries the whole weight, and the joints also hold their links (the paper's "mg"
+         feed-forward, made exact for a leg with heavy links). In stance only: in flight the
+         leg falls with the body and its links weigh nothing relative to it.
   tau_f  force-loop output = tau_d + k_pr (tau_d - tau_hat)             (eq. 8)
   tau_q  position loop = k_pq (q_d - q_a) + k_dq (qdot_d - qdot_a)      (eq. 9)
   tau    = tau_f + tau_q                                                (eq. 10)
@@ -40,6 +44,7 @@ class LegData:
     V_a: np.ndarray        # foot velocity J qdot_a
     J: np.ndarray          # foot Jacobian at q_a
     fresh: np.ndarray      # bool per joint: a reply arrived this cycle
+    g: np.ndarray          # the links' gravity torques at q_a
 
 
 @dataclass(frozen=True)
@@ -83,14 +88,15 @@ def impedance_force(P_a, V_a, P_d, V_d, a_d: float, K_p, K_d, m: float, stance: 
     return F
 
 
-def joint_torque(J: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """tau_d = -J^T F: the joints push the foot against the ground with -F."""
-    return -J.T @ F
+def joint_torque(J: np.ndarray, F: np.ndarray, g: np.ndarray | float = 0.0) -> np.ndarray:
+    """tau_d = -J^T F + g(q): the joints push the foot against the ground with -F and hold
+    their own links."""
+    return -J.T @ F + g
 
 
-def force_from_torque(J: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """The ground reaction that joint torques tau produce: F = -J^-T tau (inverse of the above)."""
-    return -np.linalg.solve(J.T, tau)
+def force_from_torque(J: np.ndarray, tau: np.ndarray, g: np.ndarray | float = 0.0) -> np.ndarray:
+    """The ground reaction that joint torques tau produce: F = -J^-T (tau - g) (the inverse)."""
+    return -np.linalg.solve(J.T, tau - g)
 
 
 def force_loop(tau_d: np.ndarray, tau_hat: np.ndarray, k_pr: float) -> np.ndarray:
@@ -107,7 +113,7 @@ def compliant_step(data: LegData, ref: LegReference, q_d: np.ndarray, qdot_d: np
                    gains: Gains, m: float) -> LegCommand:
     """One tick of the paper's controller: eq. 11 at the leg, eq. 8-10 at the joints."""
     F = impedance_force(data.P_a, data.V_a, ref.P_d, ref.V_d, ref.a_d, gains.K_p, gains.K_d, m, ref.stance)
-    tau_d = joint_torque(data.J, F)
+    tau_d = joint_torque(data.J, F, data.g if ref.stance else 0.0)
     tau_f = force_loop(tau_d, data.tau_hat, gains.k_pr)
     if gains.torque_mode:  # the host closes eq. 9; the driver only adds t_ff (eq. 10)
         tau_q = position_loop(q_d, qdot_d, data.q_a, data.qdot_a, gains.k_pq, gains.k_dq)
@@ -118,8 +124,8 @@ def compliant_step(data: LegData, ref: LegReference, q_d: np.ndarray, qdot_d: np
 
 def stiff_step(data: LegData, ref: LegReference, q_d: np.ndarray, qdot_d: np.ndarray,
                k_pq: np.ndarray, k_dq: np.ndarray, m: float) -> LegCommand:
-    """The baseline the paper argues against: stiff joint position control with the static
-    weight as feed-forward and no impedance, no force loop, no landing buffer."""
-    F = m * G * Z_HAT if ref.stance else np.zeros(2)
-    tau_d = joint_torque(data.J, F)
+    """The baseline the paper argues against: stiff joint position control with the planned
+    force as feed-forward, and no impedance, no force loop (and, in hil.hop, no landing buffer)."""
+    F = m * (G + ref.a_d) * Z_HAT if ref.stance else np.zeros(2)
+    tau_d = joint_torque(data.J, F, data.g if ref.stance else 0.0)
     return LegCommand(q_d, qdot_d, tau_d, k_pq, k_dq, tau_d, F)

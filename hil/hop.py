@@ -6,7 +6,8 @@ Kalman torque estimate tau_hat. From them:
 
   stance   z_hat = -P_a,z (the foot is on the ground under the hip), zdot_hat = -V_a,z
   flight   ballistic from the lift-off state: z_hat = z_lo + v_lo t - g t^2 / 2
-  F_hat    the ground reaction the estimated torques produce: F_hat = -J^-T tau_hat
+  F_hat    the ground reaction the estimated torques produce: F_hat = -J^-T (tau_hat - g(q))
+           (without g in flight, where the links fall with the body)
 
 Phases and their switches:
   stand    hold P1 (h0); the first one moves from wherever the leg is to h0 (min jerk).
@@ -40,6 +41,7 @@ TOUCHDOWN_COMPRESSION_M = 0.008   # or the leg shorter than h2 by this much
 MIN_FLIGHT_S = 0.05               # ignore contact signals right after lift-off
 LIFTOFF_TIMEOUT_S = 0.15          # a push that never leaves the ground is a fault
 FIRST_STAND_MIN_S = 1.0           # the first move to h0 takes at least this long
+STIFF_LANDING_HOLD_S = 0.6        # the baseline holds h2 this long after touchdown
 
 
 class HopFault(RuntimeError):
@@ -75,9 +77,12 @@ class HopController:
     model: LegModel
     params: HopParams
     gains: Gains
+    flight_gains: Gains               # leg held at h2 with the foot off the ground
     stiff_k_pq: np.ndarray
     stiff_k_dq: np.ndarray
-    mode: str = "compliant"           # "compliant" (the paper) or "stiff" (the baseline)
+    mode: str = "compliant"           # "compliant" (the paper) or "stiff" (the baseline:
+                                      # stiff joint PD, planned-acceleration feed-forward,
+                                      # no impedance, no force loop, no landing buffer)
     hops: int = 1
     durations: Durations | None = None
     m: float = 0.0                    # mass in eq. 11; 0 = the model's total mass
@@ -104,7 +109,7 @@ class HopController:
     # --- the tick --------------------------------------------------------------------------
 
     def step(self, t: float, data: LegData) -> tuple[LegCommand, HopInfo]:
-        F_hat = force_from_torque(data.J, data.tau_hat)
+        F_hat = force_from_torque(data.J, data.tau_hat, 0.0 if self.phase == "flight" else data.g)
         z_hat, zdot_hat = self._estimate_body(t, data)
         if self.phase == "init":
             self._start_stand(t, z_hat, first=True)
@@ -113,7 +118,8 @@ class HopController:
         q_d = self.model.inverse_kinematics(ref.P_d)
         qdot_d = np.linalg.solve(self.model.foot_jacobian(q_d), ref.V_d)
         if self.mode == "compliant":
-            cmd = compliant_step(data, ref, q_d, qdot_d, self.gains, self.m)
+            gains = self.gains if ref.stance else self.flight_gains
+            cmd = compliant_step(data, ref, q_d, qdot_d, gains, self.m)
         else:
             cmd = stiff_step(data, ref, q_d, qdot_d, self.stiff_k_pq, self.stiff_k_dq, self.m)
         contact = self.phase != "flight"
@@ -164,7 +170,7 @@ class HopController:
                 elif t - lo_t > LIFTOFF_TIMEOUT_S:
                     raise HopFault(f"no lift-off detected {LIFTOFF_TIMEOUT_S} s after the push ended "
                                    f"(F_hat_z = {F_hat[1]:.0f} N)")
-                else:  # hold the take-off length until the foot leaves
+                else:  # hold the take-off length (flight gains) until the foot leaves
                     return self._hold(p.h2, stance=False), (p.h2, 0.0, 0.0)
         if self.phase == "flight":
             t_lo = self._lo[0]
@@ -180,7 +186,8 @@ class HopController:
             rec.landing_peak_F_hat = max(rec.landing_peak_F_hat, float(F_hat[1]))
             if t >= self._traj.t_end:
                 self.hop_index += 1
-                self._start_stand(t, z_hat)
+                # The baseline ends its landing wherever it bounced to: move back to h0.
+                self._start_stand(t, z_hat, first=self.mode == "stiff")
         if self.phase == "done":
             return self._hold(p.h0, stance=True), (p.h0, 0.0, 0.0)
         z, zdot, zddot, _ = self._traj.state(t)
@@ -208,25 +215,26 @@ class HopController:
         self.phase = "landing"
         self._phase_t0 = t
         if self.mode == "compliant":   # re-plan P4 -> P5 from the measured state (eq. 6-7)
-            start = Knot(z0, zdot_hat, p.landing_a0)
-        else:                          # the baseline: the nominal landing, no buffer re-plan
-            start = p.P4
-        self._traj = plan_landing(p, self.durations, t0=t, start=start)
+            self._traj = plan_landing(p, self.durations, t0=t, start=Knot(z0, zdot_hat, p.landing_a0))
+        else:  # the baseline has no landing buffer: it holds the take-off length stiffly
+            self._traj = min_jerk([Knot(p.h2, 0.0, 0.0), Knot(p.h2, 0.0, 0.0)], [STIFF_LANDING_HOLD_S], p.order, t0=t)
 
 
-def gains_from_config(cfg) -> Gains:
+def gains_from_config(cfg, flight: bool = False) -> Gains:
     jc, imp = cfg.joint_control, cfg.impedance
     n = len(cfg.joints)
     k_pq = np.array(jc.k_pq_Nm_per_rad or [0.0] * n, dtype=float)
     k_dq = np.array(jc.k_dq_Nm_s_per_rad or [0.0] * n, dtype=float)
-    return Gains(K_p=np.array(imp.K_p_N_per_m), K_d=np.array(imp.K_d_N_s_per_m), k_pr=jc.k_pr,
-                 k_pq=k_pq, k_dq=k_dq, torque_mode=jc.torque_mode)
+    K_p, K_d = (imp.flight_K_p_N_per_m, imp.flight_K_d_N_s_per_m) if flight else (imp.K_p_N_per_m, imp.K_d_N_s_per_m)
+    return Gains(K_p=np.array(K_p), K_d=np.array(K_d), k_pr=jc.k_pr, k_pq=k_pq, k_dq=k_dq,
+                 torque_mode=jc.torque_mode)
 
 
 def controller_from_config(cfg, model: LegModel, mode: str = "compliant", hops: int | None = None) -> HopController:
     n = len(cfg.joints)
     st = cfg.stiff
     return HopController(model=model, params=HopParams.from_config(cfg.hop), gains=gains_from_config(cfg),
+                         flight_gains=gains_from_config(cfg, flight=True),
                          stiff_k_pq=np.array(st.k_pq_Nm_per_rad or [0.0] * n, dtype=float),
                          stiff_k_dq=np.array(st.k_dq_Nm_s_per_rad or [0.0] * n, dtype=float),
                          mode=mode, hops=hops or cfg.hop.hops)

@@ -73,10 +73,21 @@ class LegModel:
         return x
 
     def gravity_torques(self, q: np.ndarray, h: float = 0.0) -> np.ndarray:
-        """Joint torques that hold the leg against gravity with the foot in the air."""
-        data = self.model.createData()
-        g = pin.computeGeneralizedGravity(self.model, data, self.full_q(h, q))
-        return g[list(self.q_index)]
+        """g(q): the links' own gravity torques on the joints (the generalized gravity's joint
+        rows; it depends on q only, not on contact)."""
+        x = self._x_scratch
+        if self.body_index is not None:
+            x[self.body_index] = h
+        for k, i in enumerate(self.q_index):
+            x[i] = q[k]
+        g = pin.computeGeneralizedGravity(self.model, self._data, x)
+        return g[self._q_index_list]
+
+    def __post_init__(self):
+        # Scratch space for the per-tick calls (a frozen dataclass: set through object).
+        object.__setattr__(self, "_data", self.model.createData())
+        object.__setattr__(self, "_x_scratch", pin.neutral(self.model))
+        object.__setattr__(self, "_q_index_list", list(self.q_index))
 
     def foot_position_pin(self, q: np.ndarray) -> np.ndarray:
         """P from Pinocchio (reference for the closed form): foot minus hip, (x, z)."""

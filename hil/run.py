@@ -95,7 +95,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                     tau_hat = kf.step(tau_model, tau_meas, fresh)
                     J = model.foot_jacobian(q_a)
                     P_a = model.foot_position(q_a)
-                    data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, fresh)
+                    data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, fresh, model.gravity_torques(q_a))
                     cmd, info = ctrl.step(t, data)
                     if info.phase != phase:
                         if tel:
