@@ -355,15 +355,23 @@ def decode_reply(data: bytes | bytearray, ranges: MitRanges,
             ReplyLayout(layout)  # raises ValueError naming the bad layout
         raise FrameError(f"MIT reply needs 6 or 8 bytes, got {n}", arbitration_id, n)
     s = ranges._scale
-    p = _unquantise((data[1] << 8) | data[2], s["p_des"])
-    v = _unquantise((data[3] << 4) | (data[4] >> 4), s["v_des"])
-    t = _unquantise(((data[4] & 0xF) << 8) | data[5], s["t_ff"])
+    p, v, t = _reply_pvt(data, s["p_des"], s["v_des"], s["t_ff"])
     if damiao:
         return MitReply(data[0] & 0xF, p, v, t, float(data[6]), data[0] >> 4, float(data[7]))
     if n == 6:
         return MitReply(data[0], p, v, t)
-    temp = data[6] - 256 if data[6] > 127 else data[6]
-    return MitReply(data[0], p, v, t, float(temp), data[7])
+    return MitReply(data[0], p, v, t, _int8(data[6]), data[7])
+
+
+def _reply_pvt(data, sp: tuple, sv: tuple, st: tuple) -> tuple[float, float, float]:
+    """p, v, t of a reply: [id][p15:8][p7:0][v11:4][v3:0|t11:8][t7:0]."""
+    return (((data[1] << 8) | data[2]) * sp[3] + sp[0],
+            ((data[3] << 4) | (data[4] >> 4)) * sv[3] + sv[0],
+            (((data[4] & 0xF) << 8) | data[5]) * st[3] + st[0])
+
+
+def _int8(b: int) -> float:
+    return float(b - 256 if b > 127 else b)
 
 
 # --- adapter ----------------------------------------------------------------
@@ -398,6 +406,9 @@ class MitProtocol(Protocol):
         if self.reply_dlc not in (6, 8):
             raise ValueError(f"joint {spec.joint!r}: reply_dlc must be 6 or 8")
         self.demux_mask = 0x0F if self.layout is ReplyLayout.DAMIAO else 0xFF
+        self._damiao = self.layout is ReplyLayout.DAMIAO
+        sc = ranges._scale
+        self._scale = (sc["p_des"], sc["v_des"], sc["t_ff"])
         mid = self.motor_id
         self._enter = [Frame(mid, Special.ENTER_MOTOR_MODE.frame)]
         self._exit = [Frame(mid, Special.EXIT_MOTOR_MODE.frame)]
@@ -431,9 +442,14 @@ class MitProtocol(Protocol):
             raise FrameError(f"MIT reply from motor {self.motor_id} needs "
                              f"{self.reply_dlc} bytes (reply_dlc in config), got {len(data)}",
                              arbitration_id, len(data))
-        r = decode_reply(data, self.ranges, self.layout, arbitration_id)
-        return MotorReading(r.p_rad, r.v_rad_s, r.t_Nm, r.temperature_C, r.error,
-                            is_fault(r.error, self.layout))
+        p, v, t = _reply_pvt(data, *self._scale)
+        if self.reply_dlc == 6:
+            return MotorReading(p, v, t)
+        if self._damiao:
+            err = data[0] >> 4
+            return MotorReading(p, v, t, float(data[6]), err, err > 1)  # 0, 1: no fault
+        err = data[7]
+        return MotorReading(p, v, t, _int8(data[6]), err, err != 0)
 
     def error_name(self, code):
         return error_name(code, self.layout)

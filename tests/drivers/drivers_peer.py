@@ -108,7 +108,13 @@ class MotorPeer(threading.Thread):
 
     def run(self) -> None:
         while True:
-            msg = self.bus.recv(0.005)
+            try:
+                msg = self.bus.recv(0.005)
+            except can.CanError:  # e.g. the link was taken down under us
+                if self._halt.is_set():
+                    return
+                time.sleep(0.005)
+                continue
             if msg is None:
                 if self._halt.is_set():
                     return
