@@ -32,11 +32,13 @@ Public API::
             Enabled joints get their command, damped joints damping, disabled
             joints a query (a reply without torque).  Faults are raised after
             the states are stored in ``last_states``.
-        enable(joints=None)      query (zero gains: clears the firmware's
+        enable(joints=None) -> list[JointState]
+                                 query (zero gains: clears the firmware's
                                  stored command), refuse if outside the soft
-                                 limits, enter motor mode, then hold the
-                                 measured position with zero gains.
-        disable(joints=None), damp(joints=None)
+                                 limits (SoftLimitFault) or silent
+                                 (WatchdogFault), enter motor mode, then hold
+                                 the measured position with zero gains.
+        disable(joints=None), damp(joints=None) -> list[JointState]
         set_zero(joint) -> JointState   joint must not be enabled; sends the
                                  zero frame, waits safety.zero_settle_s,
                                  re-reads and checks the motor reads ~0
@@ -779,9 +781,11 @@ class MotorBus:
 def add_bus_arguments(parser, default_interface: str = "socketcan") -> None:
     """The python-can style bus options: -i/--interface, -c/--channel, -b/--bitrate."""
     g = parser.add_argument_group("CAN bus")
+    default = (f"default {default_interface}" if default_interface is not None
+               else "default: the config's [bus] interface")
     g.add_argument("-i", "--interface", default=default_interface, metavar="NAME",
-                   help="python-can interface: socketcan, virtual, pcan, slcan, gs_usb, ... "
-                        f"(default {default_interface})")
+                   help=f"python-can interface: socketcan, virtual, pcan, slcan, gs_usb, ... "
+                        f"({default})")
     g.add_argument("-c", "--channel", action="append", default=None, metavar="[NAME=]CHANNEL",
                    help="bus channel, e.g. can0 or vcan0; NAME=CHANNEL renames one bus of the "
                         "joint map (repeat for several buses)")
