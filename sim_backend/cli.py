@@ -1,0 +1,109 @@
+"""``hil emulate``: the emulated leg as its own process on a CAN bus.
+
+::
+
+    hil emulate [-i INTERFACE] [-c CHANNEL] [--config FILE] [--lockstep]
+                [--truth-log FILE] [--fault SPEC ...] [--duration S] [--json]
+
+Ready means listening: once every bus is open it prints one line starting with ``ready``
+(``{"event": "ready", ...}`` with --json) on stdout, flushed, so a caller can wait for it.
+When it ends (--duration of emulated time, an ``exit@T`` fault, SIGINT or SIGTERM) it prints
+the run report: real-time factor, overruns, frame counts (one JSON object with --json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+from sim_backend.faults import FaultSpecError, parse_fault
+
+
+def register(subparsers, common: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser(
+        "emulate", parents=[common],
+        help="run the emulated leg (Pinocchio dynamics + motor drivers) on a CAN bus",
+        description=__doc__.split("\n\n")[0] + " Answers the frames of the joint map's "
+                    "motors exactly as their drivers would; the controller shares nothing "
+                    "with it but the bus.")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance one control period when every motor has received a frame "
+                        "(deterministic on a loaded machine) instead of with the wall clock")
+    p.add_argument("--truth-log", metavar="FILE", default=None,
+                   help="write the true state (CSV, one row per control period) to FILE")
+    p.add_argument("--fault", metavar="SPEC", action="append", default=[],
+                   help="inject a fault (repeatable): drop=0.05, delay=0.003, silent@1.2, "
+                        "error=overtemp@1.0, stuck@1.0, exit@1.5; KIND[=VALUE][@T][:JOINT]")
+    p.add_argument("--duration", metavar="S", type=float, default=None,
+                   help="stop after S seconds of emulated time (default: run until stopped)")
+    p.set_defaults(func=run)
+
+
+def _channel_map(value, cfg) -> dict[str, str]:
+    from drivers.bus import channel_map
+
+    values = [value] if isinstance(value, str) else list(value or ())
+    try:
+        return channel_map(values, cfg.channels)
+    except ValueError as e:
+        raise FaultSpecError(str(e)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.config import load_config
+    from sim_backend.server import BusServer, Emulator
+
+    cfg = load_config(args.config)
+    joints = list(cfg.joint_names)
+    faults = [parse_fault(s, joints) for s in args.fault]
+    if args.duration is not None and not args.duration > 0:
+        raise FaultSpecError(f"--duration {args.duration:g}: must be > 0 seconds")
+    cmap = _channel_map(args.channel, cfg)
+    interface = args.interface or cfg.bus.interface
+    emu = Emulator(cfg, channel_map=cmap, lockstep=args.lockstep, faults=faults,
+                   truth_log=args.truth_log)
+    server = BusServer(emu, interface, realtime=not args.lockstep, bitrate=args.bitrate)
+
+    mode = "lockstep" if args.lockstep else "realtime"
+    motors = ", ".join(f"{d.joint}={d.protocol}:{d.spec.motor_id}" for d in emu.devices)
+
+    def ready() -> None:
+        if args.json:
+            print(json.dumps({"event": "ready", "interface": interface,
+                              "channels": list(emu.channels), "mode": mode,
+                              "motors": [{"joint": d.joint, "protocol": d.protocol,
+                                          "id": d.spec.motor_id, "channel": d.channel}
+                                         for d in emu.devices],
+                              "period_s": emu.period_s, "physics_dt_s": emu.dt_s,
+                              "faults": [str(f) for f in faults]}), flush=True)
+        else:
+            print(f"ready: emulating {motors} on {interface} {','.join(emu.channels)} ({mode}, "
+                  f"period {emu.period_s * 1e3:g} ms, {emu.substeps} physics steps of "
+                  f"{emu.dt_s * 1e3:g} ms)", flush=True)
+
+    def on_term(signum, frame):  # SIGTERM ends the run like SIGINT: with the report
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
+    try:
+        report = server.serve(args.duration, ready=ready)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+    if args.json:
+        print(json.dumps({"event": "end", **{k: v for k, v in report.__dict__.items()}}), flush=True)
+    else:
+        print(report.line(), flush=True)
+    return 0
+
+
+def _main_thread() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
+
+
+def main(argv=None) -> int:
+    from hil.cli import main as hil_main
+    return hil_main(["emulate", *(sys.argv[1:] if argv is None else argv)])

@@ -1,0 +1,474 @@
+"""Emulated motor drivers: firmware behaviour and motor model, one object per joint.
+
+Each device is what sits at one CAN id on the real bus: it decodes the frames addressed to it
+with the drivers' own codec (``drivers.protocols.mit`` / ``.odrive``, server side), keeps the
+firmware's state (motor mode, stored command, zero, errors, watchdog) and, at the physics rate,
+turns the joint's true state into the torque it applies. Values inside a device are MOTOR side
+(what the wire carries); the joint <-> motor conversion is ``drivers.motor.JointMap`` (read
+once at construction: the gear ratio, direction and zero offset are defined there only).
+
+Motor model, per physics step (motor side unless noted)::
+
+    p_enc  = quantise(p - p_zero)                  rotor encoder, 2 pi / (2**encoder_bits N_int)
+    t_req  = kp (p_des - p_enc) + kd (v_des - v) + t_ff          MIT driver law (ODrive: its
+                                                                 cascaded pos/vel loop)
+    t_sat  = clip(t_req, -peak_torque_Nm, +peak_torque_Nm)       torque (current) limit
+    t_em  <- t_em + (1 - exp(-dt / current_lag_s)) (t_sat - t_em)   first-order current loop
+    tau    = (joint side) d N t_em - F_c clip(qdot / v_eps, -1, 1) - b qdot   gearbox friction
+    I      = t_em / (K_t N_int)   ;  dT/dt = (T_amb + R_th R I^2 - T) / tau_th   thermal model
+
+``tau`` is the true output torque on the joint (the truth log's); the driver measures torque
+from current, so its reading is ``t_em`` plus noise (std ``torque_noise_Nm``, joint side) and
+bias (``torque_bias_Nm``, joint side): the gearbox friction is NOT in the reading, as on a
+real actuator. A disabled or faulted driver applies no torque (t_em = 0 at once).
+
+Errors latch and switch the torque off: over-temperature (T > ``max_temperature_C``),
+over-current (|I| > ``max_current_A``), or injected (``faults``). MIT: entering motor mode
+again (Damiao: the clear-error frame) clears a latched error whose cause is gone. ODrive:
+Clear_Errors.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from typing import TYPE_CHECKING
+
+from drivers.errors import FrameError
+from drivers.motor import JointMap, MotorSpec
+from drivers.protocols import mit, odrive
+from drivers.protocols.mit import MitReply, ReplyLayout, Special
+from drivers.protocols.odrive import AxisState, CmdId, ControlMode
+
+if TYPE_CHECKING:
+    from hil.config import Actuator, Emulator
+
+TWO_PI = 2.0 * math.pi
+Reply = tuple[int, bytes]   # (arbitration_id, data)
+
+# generic fault names (``--fault error=NAME@T``) -> per-protocol codes
+MIT_CODES = {"overtemp": 1, "overcurrent": 2}
+DAMIAO_CODES = {"overtemp": 0xB, "overcurrent": 0xA}
+# ODrive 0.5.x axis errors
+ODRIVE_ERRORS = {"invalid_state": 0x1, "motor_failed": 0x40, "watchdog": 0x800,
+                 "estop": 0x4000, "overtemp": 0x40000}
+ODRIVE_CODES = {"overtemp": ODRIVE_ERRORS["overtemp"], "overcurrent": ODRIVE_ERRORS["motor_failed"]}
+
+
+class Device:
+    """What the motor models share: the joint map, the electrical, gear and thermal model."""
+
+    protocol = "?"
+
+    def __init__(self, spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
+                 physics_dt_s: float) -> None:
+        self.spec = spec
+        self.joint = spec.joint
+        self.channel = spec.channel
+        self.index = index
+        jm = JointMap(spec)  # the ONE joint <-> motor definition; read its affine maps once
+        b = jm.q_to_motor(0.0)
+        self._p_per_q = jm.q_to_motor(1.0) - b
+        self._p_at_q0 = b
+        self._v_per_qdot = jm.to_motor(0.0, 1.0, 0.0, 0.0, 0.0)[1]
+        self._tau_per_t = jm.to_joint(0.0, 0.0, 1.0)[2]
+        self.t_peak_Nm = float(actuator.peak_torque_Nm)
+        self.kt_out_Nm_per_A = float(actuator.torque_constant_Nm_per_A * actuator.internal_gear_ratio)
+        self.p_step_rad = TWO_PI / (2 ** em.encoder_bits * actuator.internal_gear_ratio)
+        self._inv_step = 1.0 / self.p_step_rad
+        lag = float(em.current_lag_s)
+        self._alpha = 1.0 if lag <= 0.0 else 1.0 - math.exp(-physics_dt_s / lag)
+        self._fc, self._b = float(em.gear_friction_Nm), float(em.gear_viscous_Nm_s_per_rad)
+        self._inv_veps = 1.0 / float(em.friction_v_eps_rad_s)
+        self._t_oc = float(em.max_current_A) * self.kt_out_Nm_per_A   # over-current torque
+        self._ambient_C = float(em.ambient_C)
+        self._r_th, self._tau_th = float(em.thermal_resistance_C_per_W), float(em.thermal_time_constant_s)
+        self._r_w = float(em.winding_resistance_ohm)
+        self._t_max_C = float(em.max_temperature_C)
+        self._noise_m = float(em.torque_noise_Nm) / abs(self._tau_per_t)   # motor side std
+        self._bias_m = float(em.torque_bias_Nm) / self._tau_per_t          # motor side
+        self._rng = random.Random(int(em.seed) * 1009 + index)
+        self.timeout_s = float(em.command_timeout_s)
+
+        self.temperature_C = self._ambient_C
+        self.p_zero_rad = 0.0            # set-zero offset (firmware, not persistent)
+        self.t_em_Nm = 0.0               # electromagnetic torque (motor side)
+        self.t_req_Nm = 0.0              # saturated request (motor side)
+        self.tau_Nm = 0.0                # output torque on the joint (joint side), last step
+        self.tau_em_joint_Nm = 0.0       # t_em at the joint
+        self._i2_sum = 0.0               # sum of I^2 over the period's steps (thermal)
+        self._t_abs_max = 0.0            # max |t_em| over the period (over-current)
+        self._steps = 0
+        self.stuck: tuple[float, float] | None = None   # frozen (p, v) of a stuck encoder
+        self.forced_error: int | None = None            # injected error code
+        self.last_frame_t_s = 0.0
+        self.frames = 0
+        self.malformed = 0
+        # last true joint state seen by ``torque`` (for replies between steps)
+        self._q = 0.0
+        self._qdot = 0.0
+
+    # --- conversions and readings ------------------------------------------------------------
+
+    def p_motor(self, q: float) -> float:
+        return q * self._p_per_q + self._p_at_q0 - self.p_zero_rad
+
+    def encoder(self) -> tuple[float, float]:
+        """What the driver's encoder says now: (p, v), motor side, after set-zero."""
+        if self.stuck is not None:
+            return self.stuck
+        p = math.floor(self.p_motor(self._q) * self._inv_step + 0.5) * self.p_step_rad
+        return p, self._qdot * self._v_per_qdot
+
+    def measured_torque(self) -> float:
+        """Torque from current, motor side: t_em + noise + bias."""
+        return self.t_em_Nm + self._rng.gauss(0.0, self._noise_m) + self._bias_m
+
+    def freeze_encoder(self) -> None:
+        if self.stuck is None:
+            self.stuck = (self.encoder()[0], 0.0)
+
+    def sense(self, q: float, qdot: float) -> None:
+        """Give the device the joint's true state (before the first step)."""
+        self._q, self._qdot = q, qdot
+
+    # --- physics rate --------------------------------------------------------------------------
+
+    def requested_torque(self, p: float, v: float) -> float | None:
+        """The firmware's torque request (motor side), or None when the bridge is off."""
+        raise NotImplementedError
+
+    def torque(self, q: float, qdot: float) -> float:
+        """One physics step: the joint's true state in, the torque on the joint out."""
+        self._q, self._qdot = q, qdot
+        if self.stuck is not None:
+            p, v = self.stuck
+        else:
+            p = math.floor((q * self._p_per_q + self._p_at_q0 - self.p_zero_rad) * self._inv_step
+                           + 0.5) * self.p_step_rad
+            v = qdot * self._v_per_qdot
+        t = self.requested_torque(p, v)
+        if t is None:
+            t_em = self.t_req_Nm = 0.0
+        else:
+            tp = self.t_peak_Nm
+            t = tp if t > tp else -tp if t < -tp else t
+            self.t_req_Nm = t
+            t_em = self.t_em_Nm + self._alpha * (t - self.t_em_Nm)
+        self.t_em_Nm = t_em
+        a = abs(t_em)
+        if a > self._t_abs_max:
+            self._t_abs_max = a
+        self._i2_sum += t_em * t_em
+        self._steps += 1
+        x = qdot * self._inv_veps
+        fric = self._fc * (1.0 if x > 1.0 else -1.0 if x < -1.0 else x) + self._b * qdot
+        tau_em = t_em * self._tau_per_t
+        self.tau_em_joint_Nm = tau_em
+        self.tau_Nm = tau = tau_em - fric
+        return tau
+
+    # --- control-period rate ------------------------------------------------------------------
+
+    def tick(self, t_s: float, dt_s: float) -> list[Reply]:
+        """Once per control period: thermal model, error checks, watchdog; cyclic frames."""
+        if self._steps:
+            i2 = self._i2_sum / self._steps / (self.kt_out_Nm_per_A ** 2)
+            power_W = self._r_w * i2
+            self.temperature_C += dt_s * (self._ambient_C + self._r_th * power_W
+                                          - self.temperature_C) / self._tau_th
+        over_current = self._t_abs_max > self._t_oc
+        self._i2_sum = self._t_abs_max = 0.0
+        self._steps = 0
+        if self.forced_error is not None:
+            self.set_error(self.forced_error)
+        elif self.temperature_C > self._t_max_C:
+            self.set_error(self.code("overtemp"))
+        elif over_current:
+            self.set_error(self.code("overcurrent"))
+        return []
+
+    def code(self, name: str) -> int:
+        raise NotImplementedError
+
+    def set_error(self, code: int) -> None:
+        raise NotImplementedError
+
+    @property
+    def engaged(self) -> bool:
+        """Enabled and commanded (the rig releases the body when every motor is)."""
+        raise NotImplementedError
+
+    @property
+    def enabled(self) -> bool:
+        raise NotImplementedError
+
+    def owns(self, arbitration_id: int) -> bool:
+        raise NotImplementedError
+
+    def receive(self, arbitration_id: int, data: bytes, is_remote: bool, t_s: float) -> list[Reply]:
+        """One frame addressed to this device; the frames it answers with (now)."""
+        raise NotImplementedError
+
+
+class MitDevice(Device):
+    """An MIT Mini Cheetah protocol driver (bgkatz, T-Motor / CubeMars AK, Damiao).
+
+    Starts in rest mode (disabled). Replies to every well-formed frame (8 bytes) at its id,
+    special frames included, with its state at that instant, to the master id. Commands are
+    stored in any mode and applied in motor mode only. ``command_timeout_s`` > 0: no frame for
+    that long zeroes kp, kd and t_ff (the motor goes limp, it does not brake).
+    """
+
+    protocol = "mit"
+
+    def __init__(self, spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
+                 physics_dt_s: float) -> None:
+        super().__init__(spec, actuator, em, index, physics_dt_s)
+        self.ranges = spec.mit_ranges
+        self.layout = ReplyLayout(getattr(spec, "reply_layout", "ak") or "ak")
+        self.dlc = 8 if self.layout is ReplyLayout.DAMIAO else int(spec.reply_dlc)
+        self.motor_id = int(spec.motor_id)
+        self.master_id = int(spec.master_id)
+        self._t_ff_zero = self.ranges.step("t_ff")   # |t_ff| below this decodes from "0"
+        self.motor_mode = False
+        self.error = 0
+        self.p_des = self.v_des = self.kp = self.kd = self.t_ff = 0.0
+        self.timed_out = False
+
+    def owns(self, arbitration_id: int) -> bool:
+        return arbitration_id == self.motor_id
+
+    @property
+    def enabled(self) -> bool:
+        return self.motor_mode
+
+    @property
+    def engaged(self) -> bool:
+        return (self.motor_mode and not self.error
+                and (self.kp > 0.0 or self.kd > 0.0 or abs(self.t_ff) > self._t_ff_zero))
+
+    def code(self, name: str) -> int:
+        return (DAMIAO_CODES if self.layout is ReplyLayout.DAMIAO else MIT_CODES)[name]
+
+    def set_error(self, code: int) -> None:
+        self.error = int(code)
+
+    def requested_torque(self, p: float, v: float) -> float | None:
+        if not self.motor_mode or self.error:
+            return None
+        return self.kp * (self.p_des - p) + self.kd * (self.v_des - v) + self.t_ff
+
+    def tick(self, t_s: float, dt_s: float) -> list[Reply]:
+        out = super().tick(t_s, dt_s)
+        if (self.timeout_s > 0.0 and not self.timed_out
+                and t_s - self.last_frame_t_s > self.timeout_s):
+            self.kp = self.kd = self.t_ff = 0.0
+            self.timed_out = True
+        return out
+
+    def receive(self, arbitration_id: int, data: bytes, is_remote: bool, t_s: float) -> list[Reply]:
+        if is_remote:
+            return []
+        try:
+            cmd = mit.decode_command(data, self.ranges, arbitration_id)
+        except FrameError:
+            self.malformed += 1
+            return []
+        self.frames += 1
+        self.last_frame_t_s = t_s
+        self.timed_out = False
+        if cmd is Special.ENTER_MOTOR_MODE:
+            if self.error and self.forced_error is None and self.temperature_C <= self._t_max_C:
+                self.error = 0
+            self.motor_mode = True
+        elif cmd is Special.EXIT_MOTOR_MODE:
+            self.motor_mode = False
+            self.t_em_Nm = 0.0
+        elif cmd is Special.SET_ZERO:
+            self.p_zero_rad += self.encoder()[0] if self.stuck is None else 0.0
+        elif cmd is Special.CLEAR_ERROR:
+            if self.layout is ReplyLayout.DAMIAO and self.forced_error is None:
+                self.error = 0
+        else:
+            self.p_des, self.v_des = cmd.p_des_rad, cmd.v_des_rad_s
+            self.kp, self.kd, self.t_ff = cmd.kp, cmd.kd, cmd.t_ff_Nm
+        if not self.motor_mode or self.error:
+            self.t_em_Nm = 0.0
+        return [self.reply()]
+
+    def reply(self) -> Reply:
+        p, v = self.encoder()
+        if self.layout is ReplyLayout.DAMIAO:
+            status = self.error if self.error else (1 if self.motor_mode else 0)
+            r = MitReply(self.motor_id, p, v, self.measured_torque(), self.temperature_C, status,
+                         self.temperature_C)
+        else:
+            r = MitReply(self.motor_id, p, v, self.measured_torque(), self.temperature_C, self.error)
+        return self.master_id, mit.encode_reply(r, self.ranges, self.dlc, self.layout)
+
+
+class ODriveDevice(Device):
+    """One ODrive axis speaking CANSimple (firmware 0.5.x behaviour).
+
+    Starts IDLE. Answers RTR requests (Get_Encoder_Estimates, Get_Iq, Get_Torques, Heartbeat)
+    and sends the heartbeat and the encoder estimates cyclically; other frames get no reply, as
+    on the real firmware. In CLOSED_LOOP_CONTROL it runs its cascaded loops on the input
+    setpoints (gains ``odrive_*`` in [emulator], rev units as in the ODrive's own config).
+    Estop: axis error ESTOP_REQUESTED, IDLE. Watchdog (``command_timeout_s`` > 0): no frame for
+    that long in closed loop: WATCHDOG_TIMER_EXPIRED, IDLE.
+    """
+
+    protocol = "odrive"
+
+    def __init__(self, spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
+                 physics_dt_s: float) -> None:
+        super().__init__(spec, actuator, em, index, physics_dt_s)
+        self.node_id = int(spec.motor_id)
+        self.axis_state = AxisState.IDLE
+        self.axis_error = 0
+        self.control_mode = ControlMode.POSITION_CONTROL
+        self.input_mode = odrive.InputMode.PASSTHROUGH
+        self.input_pos_rev = self.input_vel_rev_s = 0.0
+        self.vel_ff_rev_s = self.torque_ff_Nm = self.input_torque_Nm = 0.0
+        self.vel_integrator_Nm = 0.0
+        self._commanded = False
+        self._pos_gain = float(em.odrive_pos_gain_rev_s_per_rev)
+        self._vel_gain = float(em.odrive_vel_gain_Nm_s_per_rev)
+        self._vel_int_gain = float(em.odrive_vel_integrator_gain_Nm_per_rev)
+        self._dt = physics_dt_s
+        self._hb_period = float(em.odrive_heartbeat_period_s)
+        self._enc_period = float(em.odrive_encoder_period_s)
+        self._next_hb = 0.0
+        self._next_enc = 0.0
+
+    def _id(self, cmd: int) -> int:
+        return odrive.arbitration_id(self.node_id, cmd)
+
+    def owns(self, arbitration_id: int) -> bool:
+        return arbitration_id >> 5 == self.node_id
+
+    @property
+    def enabled(self) -> bool:
+        return self.axis_state == AxisState.CLOSED_LOOP_CONTROL
+
+    @property
+    def engaged(self) -> bool:
+        return (self.enabled and self._commanded and
+                (self.control_mode != ControlMode.TORQUE_CONTROL or self.input_torque_Nm != 0.0))
+
+    def code(self, name: str) -> int:
+        return ODRIVE_CODES[name]
+
+    def set_error(self, code: int) -> None:
+        self.axis_error |= int(code)
+        self.axis_state = AxisState.IDLE
+
+    @property
+    def error(self) -> int:
+        return self.axis_error
+
+    def requested_torque(self, p: float, v: float) -> float | None:
+        if self.axis_state != AxisState.CLOSED_LOOP_CONTROL or self.axis_error:
+            return None
+        mode = self.control_mode
+        if mode == ControlMode.TORQUE_CONTROL:
+            return self.input_torque_Nm
+        vel_rev_s = v / TWO_PI
+        if mode == ControlMode.POSITION_CONTROL:
+            vel_sp = self._pos_gain * (self.input_pos_rev - p / TWO_PI) + self.vel_ff_rev_s
+        else:
+            vel_sp = self.input_vel_rev_s
+        err = vel_sp - vel_rev_s
+        t = self._vel_gain * err + self.vel_integrator_Nm + self.torque_ff_Nm
+        if -self.t_peak_Nm < t < self.t_peak_Nm:  # anti-windup: integrate only when unsaturated
+            self.vel_integrator_Nm += self._vel_int_gain * self._dt * err
+        return t
+
+    def tick(self, t_s: float, dt_s: float) -> list[Reply]:
+        out = super().tick(t_s, dt_s)
+        if (self.timeout_s > 0.0 and self.axis_state == AxisState.CLOSED_LOOP_CONTROL
+                and t_s - self.last_frame_t_s > self.timeout_s):
+            self.set_error(ODRIVE_ERRORS["watchdog"])
+        if self.axis_state != AxisState.CLOSED_LOOP_CONTROL:
+            self.t_em_Nm = 0.0
+        if self._hb_period > 0.0 and t_s >= self._next_hb - 1e-9:
+            self._next_hb = t_s + self._hb_period
+            out.append(self._heartbeat())
+        if self._enc_period > 0.0 and t_s >= self._next_enc - 1e-9:
+            self._next_enc = t_s + self._enc_period
+            out.append(self._encoder_estimates())
+        return out
+
+    def _heartbeat(self) -> Reply:
+        return self._id(CmdId.HEARTBEAT), odrive.encode_heartbeat(self.axis_error, self.axis_state)
+
+    def _encoder_estimates(self) -> Reply:
+        p, v = self.encoder()
+        return self._id(CmdId.GET_ENCODER_ESTIMATES), odrive.encode_encoder_estimates(p / TWO_PI, v / TWO_PI)
+
+    def receive(self, arbitration_id: int, data: bytes, is_remote: bool, t_s: float) -> list[Reply]:
+        cmd = arbitration_id & 0x1F
+        self.frames += 1
+        self.last_frame_t_s = t_s   # the watchdog is fed by any frame to this node
+        try:
+            if is_remote:
+                if cmd == CmdId.GET_ENCODER_ESTIMATES:
+                    return [self._encoder_estimates()]
+                if cmd == CmdId.GET_TORQUES:
+                    return [(arbitration_id, odrive.encode_torques(self.t_req_Nm, self.measured_torque()))]
+                if cmd == CmdId.GET_IQ:
+                    kt = self.kt_out_Nm_per_A
+                    return [(arbitration_id, odrive.encode_iq(self.t_req_Nm / kt, self.measured_torque() / kt))]
+                if cmd == CmdId.HEARTBEAT:
+                    return [self._heartbeat()]
+                return []
+            if cmd == CmdId.SET_AXIS_STATE:
+                state = odrive.decode_set_axis_state(data)
+                if state == AxisState.CLOSED_LOOP_CONTROL:
+                    if self.axis_error:
+                        self.axis_error |= ODRIVE_ERRORS["invalid_state"]
+                    else:
+                        self.axis_state = AxisState.CLOSED_LOOP_CONTROL
+                        self.input_pos_rev = self.encoder()[0] / TWO_PI
+                        self.vel_integrator_Nm = 0.0
+                        self._commanded = False
+                elif state == AxisState.IDLE:
+                    self.axis_state = AxisState.IDLE
+                    self.t_em_Nm = 0.0
+            elif cmd == CmdId.ESTOP:
+                odrive.decode_estop(data)
+                self.set_error(ODRIVE_ERRORS["estop"])
+                self.t_em_Nm = 0.0
+            elif cmd == CmdId.SET_CONTROLLER_MODE:
+                m = odrive.decode_set_controller_mode(data)
+                self.control_mode = ControlMode(m.control_mode)
+                self.input_mode = m.input_mode
+            elif cmd == CmdId.SET_INPUT_POS:
+                ip = odrive.decode_set_input_pos(data)
+                self.input_pos_rev, self.vel_ff_rev_s, self.torque_ff_Nm = ip
+                self._commanded = True
+            elif cmd == CmdId.SET_INPUT_VEL:
+                iv = odrive.decode_set_input_vel(data)
+                self.input_vel_rev_s, self.torque_ff_Nm = iv
+                self._commanded = True
+            elif cmd == CmdId.SET_INPUT_TORQUE:
+                self.input_torque_Nm = odrive.decode_set_input_torque(data)
+                self._commanded = True
+            elif cmd == CmdId.CLEAR_ERRORS:
+                odrive.decode_clear_errors(data)
+                if self.forced_error is None:
+                    self.axis_error = 0
+        except (FrameError, ValueError):
+            self.malformed += 1
+        return []
+
+
+def make_device(spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
+                physics_dt_s: float) -> Device:
+    """The device model for a joint's protocol."""
+    cls = {"mit": MitDevice, "odrive": ODriveDevice}.get(spec.protocol)
+    if cls is None:
+        raise ValueError(f"joint {spec.joint!r}: the emulator has no model of protocol {spec.protocol!r} "
+                         f"(it emulates: mit, odrive)")
+    return cls(spec, actuator, em, index, physics_dt_s)

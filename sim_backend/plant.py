@@ -1,0 +1,299 @@
+"""The emulated leg's rigid-body physics (Pinocchio), with ground contact and hard stops.
+
+Knows no CAN and no wall clock: every step takes an explicit ``dt_s``. Frames: world frame o,
+z up, ground plane z = 0. The model is the controller's own URDF and locked joints
+(``hil.model.load_model``): the body on the vertical prismatic ``robot.body_joint`` (its position
+is the body height z), hip pitch and knee; for a test stand, one revolute shaft and nothing else.
+
+Per physics step (semi-implicit Euler, as in Pinocchio's ``simulation-pendulum`` example)::
+
+    tau_total = S^T tau_joint + tau_stops(q, v) + J_foot^T F_ground(q, v)
+    vdot      = aba(q, v, tau_total)               # forward dynamics, armature included
+    v        <- v + dt vdot ;  q <- integrate(q, v dt)
+
+Ground (point foot ``robot.foot_frame``, only if set), with penetration d = -z_foot > 0::
+
+    F_z = max(0, k d - c zdot_foot)                          spring-damper normal force
+    F_x = -clip(b xdot_foot, -mu F_z, +mu F_z)               viscous friction capped by Coulomb
+
+Hard stops at the URDF's joint limits, and on the slider at ``emulator.rig_floor_m`` (the rig's
+floor) and the URDF's upper limit: one-sided spring-dampers that never pull.
+
+The rig: with ``hold=True`` the body is held at its start height (``hop.h0_m``) by the rig, i.e.
+the slider is locked (a second, reduced Pinocchio model without it) until ``release()``.
+
+Reflected actuator inertia: ``rotor_inertia_kg_m2 * gear_ratio**2`` (+ ``robot.flywheel_kg_m2``)
+is the joint's armature, which ``aba`` includes.
+
+Symbols: q (joint angles, rad), qdot, tau (joint-side N*m), z / zdot (body height, m, m/s),
+F (ground reaction force on the foot, N).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from hil.config import Config
+from hil.model import LegModel, load_model
+
+_LWA = pin.LOCAL_WORLD_ALIGNED
+_VECTOR_JOINTS = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelRX", "JointModelRY",
+                  "JointModelRZ", "JointModelPrismaticUnaligned", "JointModelRevoluteUnaligned"}
+
+
+@dataclass(frozen=True)
+class Stop:
+    """One hard stop pair on coordinate ``index`` of the active model."""
+
+    index: int
+    lo: float
+    hi: float
+    k: float   # N/m or N*m/rad
+    c: float   # N*s/m or N*m*s/rad
+
+
+class Plant:
+    """The leg (or stand) dynamics. Build once; call ``step`` with joint torques."""
+
+    def __init__(self, cfg: Config, leg: LegModel | None = None, *, hold: bool = True) -> None:
+        em = cfg.emulator
+        self.cfg = cfg
+        self.leg = leg if leg is not None else load_model(cfg)
+        self.dt_s = float(em.physics_dt_s)
+        self.t_s = 0.0
+        self.n_joints = len(self.leg.joint_names)
+
+        free = pin.Model(self.leg.model)  # our own copy: armature is set on it
+        for i, j in enumerate(cfg.joints):
+            a = cfg.actuator(j)
+            free.armature[self.leg.q_index[i]] = (a.rotor_inertia_kg_m2 * j.gear_ratio ** 2
+                                                  + cfg.robot.flywheel_kg_m2)
+        self._free = free
+        self._free_data = free.createData()
+        self.has_body = self.leg.body_index is not None
+        self.has_foot = self.leg.foot_frame_id is not None
+
+        # start: standing in the IK pose at h0 (foot under the hip), or a stand's shaft at 0
+        if self.has_body and self.has_foot:
+            self.z0_m = float(cfg.hop.h0_m)
+            q0 = self.leg.inverse_kinematics(np.array([0.0, -self.z0_m]))
+        else:
+            self.z0_m = 0.0
+            q0 = np.zeros(self.n_joints)
+            for i, name in enumerate(self.leg.joint_names):
+                lo, hi = self.leg.urdf_limits_rad(name)
+                q0[i] = min(max(0.0, lo), hi)
+        x0 = self.leg.full_q(self.z0_m, q0)
+
+        if self.has_body:
+            body_jid = free.getJointId(cfg.robot.body_joint)
+            self._locked = pin.buildReducedModel(free, [body_jid], x0)
+            self._locked_data = self._locked.createData()
+        else:
+            self._locked = None
+        self.held = bool(hold and self.has_body)
+
+        self._k_ground = float(em.ground_stiffness_N_per_m)
+        self._c_ground = float(em.ground_damping_N_s_per_m)
+        self._mu = float(em.ground_friction_mu)
+        self._b_ground = float(em.ground_viscous_N_s_per_m)
+
+        self._stops_free = self._make_stops(free, with_body=True)
+        self._stops_locked = self._make_stops(self._locked, with_body=False) if self._locked else ()
+
+        # state, always kept for the free model (x = full q); the active arrays below
+        self._x = x0.copy()
+        self._xdot = np.zeros(free.nv)
+        self.grf_x_N = 0.0
+        self.grf_z_N = 0.0
+        self.contact = False
+        self._select()
+
+    # --- set-up ------------------------------------------------------------------------------
+
+    def _make_stops(self, model: pin.Model, with_body: bool) -> tuple[Stop, ...]:
+        em = self.cfg.emulator
+        stops = []
+        for name in self.leg.joint_names:
+            j = model.joints[model.getJointId(name)]
+            i = j.idx_q
+            stops.append(Stop(i, float(model.lowerPositionLimit[i]), float(model.upperPositionLimit[i]),
+                              float(em.hard_stop_stiffness_Nm_per_rad),
+                              float(em.hard_stop_damping_Nm_s_per_rad)))
+        if with_body and self.has_body:
+            i = self.leg.body_index
+            stops.append(Stop(i, float(em.rig_floor_m), float(model.upperPositionLimit[i]),
+                              float(em.rig_stiffness_N_per_m), float(em.rig_damping_N_s_per_m)))
+        return tuple(stops)
+
+    def _select(self) -> None:
+        """Point the step at the active model (locked while held) and its state arrays."""
+        if self.held:
+            m = self._locked
+            self._model, self._data, self._stops = m, self._locked_data, self._stops_locked
+            idx = [i for i in range(self._free.nq) if i != self.leg.body_index]
+            self._q = self._x[idx].copy()
+            self._v = self._xdot[idx].copy()
+            self._jidx = tuple(m.joints[m.getJointId(n)].idx_q for n in self.leg.joint_names)
+        else:
+            self._model, self._data, self._stops = self._free, self._free_data, self._stops_free
+            self._q, self._v = self._x, self._xdot
+            self._jidx = self.leg.q_index
+        self._tau = np.zeros(self._model.nv)
+        self._stop_rows = tuple((s.index, s.lo, s.hi, s.k, s.c) for s in self._stops)
+        self._vector_space = all(j.nq == j.nv and j.shortname() in _VECTOR_JOINTS
+                                 for j in self._model.joints[1:])
+        self._foot = self._model.getFrameId(self.cfg.robot.foot_frame) if self.has_foot else None
+        self.q_joint = self.q          # joint-map order, plain floats, refreshed by every step
+        self.qdot_joint = self.qdot
+
+    def release(self) -> None:
+        """The rig lets go of the body (for good)."""
+        if not self.held:
+            return
+        self._sync_full()
+        self.held = False
+        self._select()
+
+    def _sync_full(self) -> None:
+        if self.held:
+            idx = [i for i in range(self._free.nq) if i != self.leg.body_index]
+            self._x[idx] = self._q
+            self._xdot[idx] = self._v
+            self._x[self.leg.body_index] = self.z0_m
+            self._xdot[self.leg.body_index] = 0.0
+
+    # --- state (joint order of the joint map) ------------------------------------------------
+
+    @property
+    def q(self) -> list[float]:
+        q = self._q
+        return [float(q[i]) for i in self._jidx]
+
+    @property
+    def qdot(self) -> list[float]:
+        v = self._v
+        return [float(v[i]) for i in self._jidx]
+
+    @property
+    def z(self) -> float:
+        if not self.has_body:
+            return 0.0
+        return self.z0_m if self.held else float(self._x[self.leg.body_index])
+
+    @property
+    def zdot(self) -> float:
+        if not self.has_body or self.held:
+            return 0.0
+        return float(self._xdot[self.leg.body_index])
+
+    def full_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v) of the free (unlocked) model: a copy."""
+        self._sync_full()
+        return self._x.copy(), self._xdot.copy()
+
+    def set_state(self, z: float | None, q, qdot, zdot: float = 0.0) -> None:
+        """Place the leg (tests, sweeps). z is ignored while the rig holds the body."""
+        x = self.leg.full_q(self.z0_m if z is None else z, np.asarray(q, float))
+        xdot = self.leg.full_v(zdot, np.asarray(qdot, float))
+        self._x[:] = x
+        self._xdot[:] = xdot
+        self._select()
+
+    def foot_position(self) -> np.ndarray:
+        """The foot in the world frame (x, y, z), m."""
+        pin.forwardKinematics(self._model, self._data, self._q)
+        return pin.updateFramePlacement(self._model, self._data, self._foot).translation.copy()
+
+    def energy(self) -> float:
+        """Kinetic + gravity potential + stored ground and stop spring energy, J (tests)."""
+        m, d, q, v = self._model, self._data, self._q, self._v
+        e = pin.computeKineticEnergy(m, d, q, v) + pin.computePotentialEnergy(m, d, q)
+        if self._foot is not None:
+            pin.forwardKinematics(m, d, q)
+            pz = pin.updateFramePlacement(m, d, self._foot).translation[2]
+            if pz < 0.0:
+                e += 0.5 * self._k_ground * pz * pz
+        for s in self._stops:
+            x = q[s.index]
+            pen = s.lo - x if x < s.lo else x - s.hi if x > s.hi else 0.0
+            e += 0.5 * s.k * pen * pen
+        return float(e)
+
+    # --- the step ----------------------------------------------------------------------------
+
+    def step(self, tau_joint, dt_s: float | None = None) -> None:
+        """Advance one physics step with constant joint torques (joint-map order, N*m).
+
+        Plain Python floats except for the two Pinocchio calls: on a 3-dof model the numpy
+        element traffic would cost more than the dynamics.
+        """
+        dt = self.dt_s if dt_s is None else dt_s
+        m, d, q, v = self._model, self._data, self._q, self._v
+        ql = q.tolist()
+        vl = v.tolist()
+        tau = [0.0] * len(vl)
+        for k, i in enumerate(self._jidx):
+            tau[i] = tau_joint[k]
+        for i, lo, hi, k, c in self._stop_rows:
+            x = ql[i]
+            if x < lo:
+                f = k * (lo - x) - c * vl[i]
+                if f > 0.0:
+                    tau[i] += f
+            elif x > hi:
+                f = k * (x - hi) + c * vl[i]
+                if f > 0.0:
+                    tau[i] -= f
+        fid = self._foot
+        if fid is not None:
+            J = pin.computeFrameJacobian(m, d, q, fid, _LWA)  # also places the support joints
+            pz = pin.updateFramePlacement(m, d, fid).translation[2]
+            if pz < 0.0:
+                Jl = J.tolist()
+                Jx, Jz = Jl[0], Jl[2]
+                vx = vz = 0.0
+                for i, vi in enumerate(vl):
+                    vx += Jx[i] * vi
+                    vz += Jz[i] * vi
+                fz = self._k_ground * -pz - self._c_ground * vz
+                if fz > 0.0:
+                    cap = self._mu * fz
+                    fx = -self._b_ground * vx
+                    fx = cap if fx > cap else -cap if fx < -cap else fx
+                    for i in range(len(tau)):
+                        tau[i] += fx * Jx[i] + fz * Jz[i]
+                else:
+                    fz = fx = 0.0
+                self.grf_x_N, self.grf_z_N, self.contact = fx, fz, True
+            else:
+                self.grf_x_N = self.grf_z_N = 0.0
+                self.contact = False
+        self._tau[:] = tau
+        a = pin.aba(m, d, q, v, self._tau).tolist()
+        if self._vector_space:  # q + v dt is pin.integrate for revolute/prismatic joints
+            for i, ai in enumerate(a):
+                vi = vl[i] + ai * dt
+                vl[i] = vi
+                ql[i] += vi * dt
+            v[:] = vl
+            q[:] = ql
+        else:
+            v += np.asarray(a) * dt
+            q[:] = pin.integrate(m, q, v * dt)
+            ql, vl = q.tolist(), v.tolist()
+        jidx = self._jidx
+        self.q_joint = [ql[i] for i in jidx]
+        self.qdot_joint = [vl[i] for i in jidx]
+        self.t_s += dt
+
+
+def gravity_torques(plant: Plant) -> list[float]:
+    """Joint torques that hold the leg still against gravity at its current pose, foot free."""
+    m, d = plant._model, plant._model.createData()
+    g = pin.computeGeneralizedGravity(m, d, plant._q)
+    return [float(g[i]) for i in plant._jidx]
+

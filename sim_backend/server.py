@@ -1,0 +1,575 @@
+"""The emulated leg on the bus: frames in, reply frames out; physics in control periods.
+
+``Emulator`` is the responder: the plant (``plant.Plant``), one device per joint
+(``motor.MitDevice`` / ``motor.ODriveDevice``), the faults and the truth log. It knows frames
+(arbitration id + bytes), not transports: ``handle(arbitration_id, data)`` returns the frames
+to send now, and ``advance()`` runs one control period of physics (``1 / control.rate_Hz``, in
+``ceil(period / physics_dt_s)`` equal substeps) and returns the frames that fall due in it
+(cyclic ODrive frames, delayed replies).
+
+Time: emulated, never the wall clock. Two ways to advance it:
+
+* lockstep (``lockstep=True``): every frame is answered at once with the current state; one
+  period is simulated when every motor has received at least one frame since the last advance
+  and another frame arrives on an arbitration id already seen in this cycle (that frame opens
+  the next cycle; the physics runs just before it is handled). This keeps multi-frame exchanges
+  (an ODrive command and its two RTR requests) inside one cycle, and is deterministic however
+  loaded the machine is. ``Offline.cycle`` advances explicitly instead.
+* real time (``BusServer`` with ``realtime=True``): the server's clock calls ``advance()`` at
+  the wall-clock period (catching up, counting overruns); frames are answered at once.
+
+Transports: ``BusServer`` (python-can buses, any interface; one receive thread per channel),
+``EmulatorThread`` (a BusServer in a background thread, for tests of the controller on a
+``virtual`` bus), ``SimBus`` (a python-can ``BusABC`` that calls ``handle`` synchronously: the
+drivers' ``MotorBus(bus_factory=...)`` runs on it with no thread and no wall clock), and
+``Offline`` (no bus at all: frames of one cycle in, replies out, one period simulated).
+
+The rule of HIL: the controller side gets nothing but frames. ``Emulator`` attributes (plant,
+devices) are for the emulator's own tests and the truth log, never for a controller.
+"""
+
+from __future__ import annotations
+
+import collections
+import heapq
+import math
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, NamedTuple, Sequence
+
+import can
+
+from hil.config import Config
+from sim_backend.faults import Fault, Faults
+from sim_backend.motor import Device, make_device
+from sim_backend.plant import Plant
+from sim_backend.truth import TruthLog, columns
+
+
+class Out(NamedTuple):
+    """One frame the emulator sends: on which channel, which id, which bytes."""
+
+    channel: str
+    arbitration_id: int
+    data: bytes
+
+
+@dataclass
+class EmulatorStats:
+    frames_in: int = 0
+    replies_out: int = 0
+    cyclic_out: int = 0
+    dropped: int = 0
+    delayed: int = 0
+    unknown_id: int = 0
+    malformed: int = 0
+    periods: int = 0
+    released_at_s: float | None = None   # when the rig let go of the body
+
+
+class Emulator:
+    """Plant + devices + faults + truth log, answering frames (see the module doc)."""
+
+    def __init__(self, cfg: Config, *, channel_map: dict[str, str] | None = None,
+                 lockstep: bool = True, faults: Iterable[Fault | str] = (),
+                 truth_log: str | Path | Any | None = None, plant: Plant | None = None) -> None:
+        self.cfg = cfg
+        em = cfg.emulator
+        self.lockstep = lockstep
+        self.plant = plant if plant is not None else Plant(cfg, hold=em.rig_hold)
+        self.period_s = 1.0 / cfg.control.rate_Hz
+        self.substeps = max(1, math.ceil(self.period_s / em.physics_dt_s - 1e-9))
+        self.dt_s = self.period_s / self.substeps      # <= physics_dt_s
+        self.specs = cfg.motor_specs(channel_map)
+        self.devices: list[Device] = [
+            make_device(s, cfg.actuator(j), em, i, self.dt_s)
+            for i, (s, j) in enumerate(zip(self.specs, cfg.joints))]
+        self.channels = tuple(dict.fromkeys(s.channel for s in self.specs))
+        self._mit: dict[tuple[str, int], Device] = {}
+        self._odrive: dict[tuple[str, int], Device] = {}
+        for d in self.devices:
+            table = self._mit if d.protocol == "mit" else self._odrive
+            key = (d.channel, d.spec.motor_id)
+            if key in self._mit or key in self._odrive:
+                raise ValueError(f"joint {d.joint!r}: id {d.spec.motor_id} on {d.channel} is used twice")
+            table[key] = d
+        joints = [d.joint for d in self.devices]
+        self.faults = faults if isinstance(faults, Faults) else Faults(faults, joints, em.seed)
+        self.truth: TruthLog | None = None
+        if truth_log is not None:
+            self.truth = TruthLog(truth_log, columns(joints, self.plant.has_body, self.plant.has_foot))
+        self.t_s = 0.0
+        self.stats = EmulatorStats()
+        self.finished = False          # an exit fault has fired
+        self._queue: list[tuple[float, int, Out]] = []   # delayed frames (release t, seq, frame)
+        self._seq = 0
+        self._heard: set[int] = set()   # devices heard this cycle (lockstep)
+        self._seen_ids: set[tuple[str, int]] = set()
+        self._sense()
+        self.faults.apply(self.devices, 0.0)
+
+    # --- frames ---------------------------------------------------------------------------
+
+    def route(self, arbitration_id: int, channel: str | None = None) -> Device | None:
+        ch = channel if channel is not None else self.channels[0]
+        d = self._mit.get((ch, arbitration_id))
+        if d is None and self._odrive:
+            d = self._odrive.get((ch, arbitration_id >> 5))
+        return d
+
+    def handle(self, arbitration_id: int, data: bytes | bytearray, *, channel: str | None = None,
+               is_remote: bool = False, t_now_s: float | None = None) -> list[Out]:
+        """One received frame; the frames to send now (replies, and in lockstep whatever the
+        period it completed made due). ``t_now_s``: when it arrived, for scheduling a delayed
+        reply (real time: finer than the period); default the emulated time."""
+        ch = channel if channel is not None else self.channels[0]
+        dev = self.route(arbitration_id, ch)
+        if dev is None:
+            self.stats.unknown_id += 1
+            return []
+        out: list[Out] = []
+        if self.lockstep:
+            key = (ch, arbitration_id)
+            if len(self._heard) == len(self.devices) and key in self._seen_ids:
+                out.extend(self.advance())
+            self._heard.add(dev.index)
+            self._seen_ids.add(key)
+        self.stats.frames_in += 1
+        bad = dev.malformed
+        replies = dev.receive(arbitration_id, bytes(data), is_remote, self.t_s)
+        if dev.malformed != bad:
+            self.stats.malformed += 1
+        t_now = self.t_s if t_now_s is None else t_now_s
+        for aid, payload in replies:
+            self._emit(out, dev, Out(dev.channel, aid, payload), t_now, reply=True)
+        return out
+
+    def _emit(self, out: list[Out], dev: Device, frame: Out, t_now: float, reply: bool) -> None:
+        fate = self.faults.reply_fate(dev.joint, self.t_s) if self.faults else 0.0
+        if fate is None:
+            self.stats.dropped += 1
+            return
+        if reply:
+            self.stats.replies_out += 1
+        else:
+            self.stats.cyclic_out += 1
+        if fate > 0.0:
+            self.stats.delayed += 1
+            self._seq += 1
+            heapq.heappush(self._queue, (t_now + fate, self._seq, frame))
+        else:
+            out.append(frame)
+
+    def due(self, t_s: float | None = None) -> list[Out]:
+        """Delayed frames whose time (default: the emulated time) has come."""
+        t = self.t_s if t_s is None else t_s
+        out = []
+        q = self._queue
+        while q and q[0][0] <= t + 1e-12:
+            out.append(heapq.heappop(q)[2])
+        return out
+
+    def next_due_s(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+    # --- physics ----------------------------------------------------------------------------
+
+    def _sense(self) -> None:
+        q, qd = self.plant.q_joint, self.plant.qdot_joint
+        for i, d in enumerate(self.devices):
+            d.sense(q[i], qd[i])
+
+    def advance(self) -> list[Out]:
+        """Simulate one control period; the frames that fall due in it."""
+        plant, devs = self.plant, self.devices
+        step = plant.step
+        torques = [d.torque for d in devs]
+        rng = range(len(devs))
+        dt = self.dt_s
+        for _ in range(self.substeps):
+            q, qd = plant.q_joint, plant.qdot_joint
+            step([torques[i](q[i], qd[i]) for i in rng], dt)
+        self._sense()
+        self.t_s = t = (self.stats.periods + 1) * self.period_s
+        self.stats.periods += 1
+        self._heard.clear()
+        self._seen_ids.clear()
+        if self.faults:
+            self.faults.apply(devs, t)
+        out: list[Out] = self.due(t)
+        for d in devs:
+            for aid, payload in d.tick(t, self.period_s):
+                self._emit(out, d, Out(d.channel, aid, payload), t, reply=False)
+        if plant.held and all(d.engaged for d in devs):
+            plant.release()
+            self.stats.released_at_s = t
+        if self.truth is not None:
+            self.truth.write(self.truth_row())
+        if self.faults and self.faults.exit_due(t):
+            self.finished = True
+        return out
+
+    def truth_row(self) -> list:
+        p, devs = self.plant, self.devices
+        row: list = [self.t_s]
+        if p.has_body:
+            row += [p.z, p.zdot]
+        row += p.q_joint + p.qdot_joint + [d.tau_Nm for d in devs]
+        if p.has_foot:
+            row += [p.grf_z_N, p.grf_x_N, int(p.contact)]
+        if p.has_body:
+            row.append(int(p.held))
+        row += [d.tau_em_joint_Nm for d in devs]
+        return row
+
+    def close(self) -> None:
+        if self.truth is not None:
+            self.truth.close()
+
+
+# --- offline: no bus -----------------------------------------------------------------------
+
+class Offline:
+    """The emulated leg stepped by a controller in-process, with no bus and no thread.
+
+    ``cycle(frames)`` hands over one control cycle's frames (``(arbitration_id, data)`` or
+    ``(arbitration_id, data, is_remote)``, or ``drivers.protocols.base.Frame``), returns the
+    replies (``Out``) answered from the state at the start of the cycle, then simulates one
+    period with the commands received. Same plant, devices, codec and faults as on the bus.
+    """
+
+    def __init__(self, cfg: Config, *, channel_map: dict[str, str] | None = None,
+                 faults: Iterable[Fault | str] = (), truth_log=None) -> None:
+        self.emulator = Emulator(cfg, channel_map=channel_map, lockstep=False, faults=faults,
+                                 truth_log=truth_log)
+
+    @property
+    def t_s(self) -> float:
+        return self.emulator.t_s
+
+    @property
+    def finished(self) -> bool:
+        return self.emulator.finished
+
+    def cycle(self, frames: Iterable, channel: str | None = None) -> list[Out]:
+        emu = self.emulator
+        out: list[Out] = []
+        for f in frames:
+            remote = bool(f[2]) if len(f) > 2 else False
+            out.extend(emu.handle(f[0], f[1], channel=channel, is_remote=remote))
+        out.extend(emu.advance())
+        return out
+
+    def close(self) -> None:
+        self.emulator.close()
+
+    def __enter__(self) -> "Offline":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class SimBus(can.BusABC):
+    """A python-can bus whose other end is an in-process ``Emulator`` (lockstep).
+
+    ``send`` hands the frame to ``emulator.handle`` at once and queues the replies for this
+    channel; ``recv`` returns them (it never waits: nothing arrives later). Use it through the
+    drivers' seam: ``MotorBus(specs, interface="sim", bus_factory=SimBus.factory(emulator))``.
+    """
+
+    def __init__(self, channel: str, emulator: Emulator, **kwargs: Any) -> None:
+        self.channel = channel
+        self.channel_info = f"sim_backend emulator, channel {channel}"
+        self.emulator = emulator
+        self._rx: collections.deque[can.Message] = collections.deque()
+        super().__init__(channel=channel, **{k: v for k, v in kwargs.items()
+                                             if k in ("can_filters",)})
+        peers = getattr(emulator, "_sim_buses", None)
+        if peers is None:
+            peers = emulator._sim_buses = {}
+        peers[channel] = self
+
+    @staticmethod
+    def factory(emulator: Emulator) -> Callable[..., "SimBus"]:
+        def make(channel: str, **kwargs: Any) -> SimBus:
+            kwargs.pop("interface", None)
+            return SimBus(channel, emulator, **kwargs)
+        return make
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        out = self.emulator.handle(msg.arbitration_id, bytes(msg.data), channel=self.channel,
+                                   is_remote=msg.is_remote_frame)
+        peers = self.emulator._sim_buses
+        for f in out:
+            bus = peers.get(f.channel)
+            if bus is not None:
+                bus._rx.append(can.Message(arbitration_id=f.arbitration_id, data=f.data,
+                                           is_extended_id=False, channel=f.channel,
+                                           timestamp=self.emulator.t_s))
+
+    def _recv_internal(self, timeout: float | None):
+        if self._rx:
+            return self._rx.popleft(), False
+        return None, False
+
+    def shutdown(self) -> None:
+        peers = getattr(self.emulator, "_sim_buses", {})
+        if peers.get(self.channel) is self:
+            del peers[self.channel]
+        super().shutdown()
+
+
+# --- python-can transport ------------------------------------------------------------------
+
+@dataclass
+class RunReport:
+    mode: str
+    emulated_s: float
+    wall_s: float
+    real_time_factor: float
+    overruns: int
+    max_lag_s: float
+    send_errors: int
+    ignored_frames: int          # extended, error or FD frames: not for these drivers
+    stats: dict = field(default_factory=dict)
+    end_reason: str = ""
+
+    def line(self) -> str:
+        s = self.stats
+        return (f"emulated {self.emulated_s:.3f} s in {self.wall_s:.3f} s wall ({self.mode}): "
+                f"real-time factor {self.real_time_factor:.3f}, {self.overruns} overruns "
+                f"(max lag {self.max_lag_s * 1e3:.2f} ms); frames in {s.get('frames_in', 0)}, "
+                f"replies {s.get('replies_out', 0)}, dropped {s.get('dropped', 0)}, "
+                f"delayed {s.get('delayed', 0)}, unknown id {s.get('unknown_id', 0)}, "
+                f"malformed {s.get('malformed', 0)}, send errors {self.send_errors}; "
+                f"ended: {self.end_reason}")
+
+
+class BusServer:
+    """Serve an ``Emulator`` on python-can buses (one per channel of its joint map)."""
+
+    def __init__(self, emulator: Emulator, interface: str = "socketcan", *,
+                 realtime: bool | None = None, bitrate: int | None = None,
+                 bus_factory: Callable[..., can.BusABC] | None = None, **bus_kwargs: Any) -> None:
+        self.emulator = emulator
+        self.interface = interface
+        self.realtime = (not emulator.lockstep) if realtime is None else realtime
+        if self.realtime == emulator.lockstep:
+            raise ValueError("a real-time server needs an Emulator with lockstep=False, and a "
+                             "lockstep server one with lockstep=True")
+        self.bitrate = bitrate
+        self.bus_factory = bus_factory or can.Bus
+        self.bus_kwargs = bus_kwargs
+        self.buses: dict[str, can.BusABC] = {}
+        self.lock = threading.Lock()
+        self.stop_event = threading.Event()
+        self.send_errors = 0
+        self.ignored = 0
+        self.end_reason = ""
+        self._t0 = 0.0
+        self._threads: list[threading.Thread] = []
+        self.error: BaseException | None = None
+
+    def open(self) -> None:
+        for ch in self.emulator.channels:
+            kw = dict(self.bus_kwargs)
+            kw.update(interface=self.interface, channel=ch, receive_own_messages=False)
+            if self.bitrate is not None:
+                kw["bitrate"] = self.bitrate
+            try:
+                self.buses[ch] = self.bus_factory(**kw)
+            except BaseException:
+                self.close()
+                raise
+
+    def close(self) -> None:
+        for bus in self.buses.values():
+            try:
+                bus.shutdown()
+            except Exception:
+                pass
+        self.buses.clear()
+
+    def _now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def _send(self, frames: Sequence[Out]) -> None:
+        for f in frames:
+            bus = self.buses.get(f.channel)
+            if bus is None:
+                continue
+            try:
+                bus.send(can.Message(arbitration_id=f.arbitration_id, data=f.data,
+                                     is_extended_id=False))
+            except (can.CanError, OSError):
+                self.send_errors += 1   # a reply lost on the wire, as a real driver's would be
+
+    def _receive(self, channel: str, bus: can.BusABC) -> None:
+        emu, lock = self.emulator, self.lock
+        realtime = self.realtime
+        try:
+            while not self.stop_event.is_set():
+                msg = bus.recv(timeout=0.05)
+                if msg is None:
+                    continue
+                if msg.is_error_frame or msg.is_extended_id or getattr(msg, "is_fd", False):
+                    self.ignored += 1
+                    continue
+                with lock:
+                    if emu.finished:
+                        continue
+                    out = emu.handle(msg.arbitration_id, msg.data, channel=channel,
+                                     is_remote=msg.is_remote_frame,
+                                     t_now_s=self._now() if realtime else None)
+                    self._send(out)
+                    if emu.finished:
+                        self.end_reason = f"exit fault at t = {emu.t_s:.3f} s"
+                        self.stop_event.set()
+        except BaseException as e:  # noqa: BLE001 - reported by serve()
+            self.error = e
+            self.stop_event.set()
+
+    def serve(self, duration_s: float | None = None, ready: Callable[[], None] | None = None
+              ) -> RunReport:
+        """Open the buses, answer frames until stopped, the duration (emulated s) or an exit
+        fault; then close them. ``ready`` is called once the buses are open."""
+        if not self.buses:
+            self.open()
+        emu = self.emulator
+        self._t0 = time.monotonic()
+        self._threads = [threading.Thread(target=self._receive, args=(ch, bus), daemon=True,
+                                          name=f"emulator-rx-{ch}")
+                         for ch, bus in self.buses.items()]
+        for t in self._threads:
+            t.start()
+        overruns, max_lag = 0, 0.0
+        wall0 = time.monotonic()
+        try:
+            if ready is not None:
+                ready()
+            if self.realtime:
+                overruns, max_lag = self._clock(duration_s)
+            else:
+                while not self.stop_event.wait(0.02):
+                    if duration_s is not None and emu.t_s >= duration_s - 1e-9:
+                        self.end_reason = f"duration {duration_s:g} s"
+                        break
+        except KeyboardInterrupt:
+            self.end_reason = "interrupted"
+        finally:
+            self.stop_event.set()
+            for t in self._threads:
+                t.join(timeout=2.0)
+            self.close()
+            emu.close()
+        wall = time.monotonic() - wall0
+        if self.error is not None:
+            raise self.error
+        if not self.end_reason:
+            self.end_reason = "stopped"
+        return RunReport("realtime" if self.realtime else "lockstep", emu.t_s, wall,
+                         emu.t_s / wall if wall > 0 else 0.0, overruns, max_lag, self.send_errors,
+                         self.ignored, asdict(emu.stats), self.end_reason)
+
+    def _clock(self, duration_s: float | None) -> tuple[int, float]:
+        """Real time: advance one period per wall-clock period; catch up when late."""
+        emu, lock = self.emulator, self.lock
+        period = emu.period_s
+        overruns, max_lag = 0, 0.0
+        k = 0
+        while not self.stop_event.is_set():
+            target = (k + 1) * period
+            now = self._now()
+            if now < target:
+                nxt = emu.next_due_s()
+                wake = target if nxt is None or nxt >= target else max(nxt, now)
+                if wake > now:
+                    time.sleep(wake - now)
+                if emu._queue:
+                    with lock:
+                        self._send(emu.due(self._now()))
+                continue
+            lag = now - target
+            if lag > period:
+                overruns += 1
+            if lag > max_lag:
+                max_lag = lag
+            with lock:
+                out = emu.advance()
+                self._send(out)
+                self._send(emu.due(self._now()))
+            k += 1
+            if emu.finished:
+                self.end_reason = f"exit fault at t = {emu.t_s:.3f} s"
+                break
+            if duration_s is not None and emu.t_s >= duration_s - 1e-9:
+                self.end_reason = f"duration {duration_s:g} s"
+                break
+        return overruns, max_lag
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+
+class EmulatorThread:
+    """A ``BusServer`` in a background thread: the emulated leg for a controller test.
+
+    ::
+
+        with EmulatorThread(cfg, interface="virtual", channel_map={"can0": "t-123"}) as emu:
+            ... the controller opens can.Bus(interface="virtual", channel="t-123") ...
+        emu.report   # RunReport, after the block
+
+    ``start()`` returns once the buses are open (ready means listening). ``emulator`` is there
+    for the test's own assertions (truth), never for the controller under test.
+    """
+
+    def __init__(self, cfg: Config, *, interface: str = "virtual",
+                 channel_map: dict[str, str] | None = None, lockstep: bool = True,
+                 faults: Iterable[Fault | str] = (), truth_log=None,
+                 duration_s: float | None = None, **bus_kwargs: Any) -> None:
+        self.emulator = Emulator(cfg, channel_map=channel_map, lockstep=lockstep, faults=faults,
+                                 truth_log=truth_log)
+        self.server = BusServer(self.emulator, interface, realtime=not lockstep, **bus_kwargs)
+        self.duration_s = duration_s
+        self.report: RunReport | None = None
+        self._ready = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return self.emulator.channels
+
+    def _run(self) -> None:
+        try:
+            self.report = self.server.serve(self.duration_s, ready=self._ready.set)
+        except BaseException as e:  # noqa: BLE001 - re-raised by start()/stop()
+            self._error = e
+            self._ready.set()
+
+    def start(self, timeout_s: float = 10.0) -> "EmulatorThread":
+        self._thread = threading.Thread(target=self._run, daemon=True, name="emulator")
+        self._thread.start()
+        if not self._ready.wait(timeout_s):
+            raise TimeoutError(f"the emulator did not open its buses within {timeout_s} s")
+        if self._error is not None:
+            raise self._error
+        return self
+
+    def stop(self, timeout_s: float = 10.0) -> RunReport | None:
+        self.server.stop()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self._error is not None:
+            raise self._error
+        return self.report
+
+    def __enter__(self) -> "EmulatorThread":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

@@ -1,0 +1,74 @@
+"""The truth log: the emulator's own record of what really happened, one CSV row per control
+period. For evaluation only (plots, tests, the Kalman filter's error); it never reaches the
+controller, which knows the leg only through reply frames.
+
+Columns (a leg)::
+
+    t_s, z_m, zdot_m_s, q_<j>_rad..., qdot_<j>_rad_s..., tau_<j>_Nm..., grf_z_N, grf_x_N,
+    contact, held, tau_em_<j>_Nm...
+
+with <j> the joint's short name (``hip_pitch`` -> ``hip``, ``knee`` -> ``knee``). ``tau`` is the
+true actuator output torque on the joint (after gearbox friction); ``tau_em`` the torque the
+driver's current makes at the joint (what its torque reading measures before noise and bias).
+``held``: 1 while the rig holds the body. A test stand (no body, no foot) logs
+``t_s, q_<j>_rad, qdot_<j>_rad_s, tau_<j>_Nm, tau_em_<j>_Nm``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import IO, Sequence
+
+
+def short_names(joints: Sequence[str]) -> list[str]:
+    """``hip_pitch`` -> ``hip``; the full names when the short ones would collide."""
+    short = [j.split("_")[0] for j in joints]
+    return short if len(set(short)) == len(short) else list(joints)
+
+
+def columns(joints: Sequence[str], has_body: bool, has_foot: bool) -> list[str]:
+    s = short_names(joints)
+    cols = ["t_s"]
+    if has_body:
+        cols += ["z_m", "zdot_m_s"]
+    cols += [f"q_{j}_rad" for j in s] + [f"qdot_{j}_rad_s" for j in s] + [f"tau_{j}_Nm" for j in s]
+    if has_foot:
+        cols += ["grf_z_N", "grf_x_N", "contact"]
+    if has_body:
+        cols += ["held"]
+    cols += [f"tau_em_{j}_Nm" for j in s]
+    return cols
+
+
+class TruthLog:
+    """CSV with a header; flushed every ``flush_rows`` rows and on close."""
+
+    def __init__(self, path: str | Path | IO[str], cols: Sequence[str], flush_rows: int = 100) -> None:
+        if hasattr(path, "write"):
+            self._f, self._own = path, False
+            self.path = None
+        else:
+            self.path = Path(path)
+            self._f, self._own = open(self.path, "w", newline="", encoding="utf-8"), True
+        self.columns = list(cols)
+        self._flush_rows = flush_rows
+        self._pending = 0
+        self.rows = 0
+        self._f.write(",".join(self.columns) + "\n")
+        self._f.flush()
+
+    def write(self, row: Sequence[float]) -> None:
+        self._f.write(",".join(f"{x:.9g}" if isinstance(x, float) else str(x) for x in row) + "\n")
+        self.rows += 1
+        self._pending += 1
+        if self._pending >= self._flush_rows:
+            self._f.flush()
+            self._pending = 0
+
+    def close(self) -> None:
+        if self._f is None:
+            return
+        self._f.flush()
+        if self._own:
+            self._f.close()
+        self._f = None
