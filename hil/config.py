@@ -90,6 +90,7 @@ class Robot(_Table):
     foot_frame: str | None = None      # None: no ground contact
     locked_joints: Array(str) = ()
     flywheel_kg_m2: NonNegFloat = 0.0  # test stands: extra inertia on the output shaft
+    foot_stiffness_N_per_m: NonNegFloat = 0.0  # foot pad + ground, as the controller assumes it (0: rigid)
 
 
 class Bus(_Table):

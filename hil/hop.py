@@ -4,7 +4,8 @@ Body height z (world z up); P the foot relative to the hip (hil.model). The cont
 only what reply frames say: joint angles, velocities, the drivers' torque readings, and the
 Kalman torque estimate tau_hat. From them:
 
-  stance   z_hat = -P_a,z (the foot is on the ground under the hip), zdot_hat = -V_a,z
+  stance   z_hat = -P_a,z - F_hat_z / k_foot (the foot is on the ground under the hip and
+           sinks into it by F / k_foot: robot.foot_stiffness_N_per_m), zdot_hat = -V_a,z
   flight   ballistic from the lift-off state: z_hat = z_lo + v_lo t - g t^2 / 2
   F_hat    the ground reaction the estimated torques produce: F_hat = -J^-T (tau_hat - g(q))
            (without g in flight, where the links fall with the body)
@@ -86,6 +87,7 @@ class HopController:
     hops: int = 1
     durations: Durations | None = None
     m: float = 0.0                    # mass in eq. 11; 0 = the model's total mass
+    k_foot: float = 0.0               # foot pad + ground stiffness the controller assumes, N/m
 
     phase: str = "init"
     hop_index: int = 0
@@ -110,11 +112,11 @@ class HopController:
 
     def step(self, t: float, data: LegData) -> tuple[LegCommand, HopInfo]:
         F_hat = force_from_torque(data.J, data.tau_hat, 0.0 if self.phase == "flight" else data.g)
-        z_hat, zdot_hat = self._estimate_body(t, data)
+        z_hat, zdot_hat = self._estimate_body(t, data, F_hat[1])
         if self.phase == "init":
             self._start_stand(t, z_hat, first=True)
         ref, z_ref = self._reference(t, data, F_hat, z_hat, zdot_hat)
-        z_hat, zdot_hat = self._estimate_body(t, data)  # the phase may have changed
+        z_hat, zdot_hat = self._estimate_body(t, data, F_hat[1])  # the phase may have changed
         q_d = self.model.inverse_kinematics(ref.P_d)
         qdot_d = np.linalg.solve(self.model.foot_jacobian(q_d), ref.V_d)
         if self.mode == "compliant":
@@ -128,12 +130,17 @@ class HopController:
 
     # --- estimates -------------------------------------------------------------------------
 
-    def _estimate_body(self, t: float, data: LegData) -> tuple[float, float]:
+    def _estimate_body(self, t: float, data: LegData, F_hat_z: float = 0.0) -> tuple[float, float]:
         if self.phase == "flight":
             t_lo, z_lo, v_lo = self._lo
             tau = t - t_lo
             return z_lo + v_lo * tau - 0.5 * G * tau * tau, v_lo - G * tau
-        return -float(data.P_a[1]), -float(data.V_a[1])
+        # stance: the leg's length, less what the foot pad and ground give under the load
+        return -float(data.P_a[1]) - self._sink(F_hat_z), -float(data.V_a[1])
+
+    def _sink(self, F_z: float) -> float:
+        """How far the foot sinks under a vertical load (robot.foot_stiffness_N_per_m)."""
+        return max(F_z, 0.0) / self.k_foot if self.k_foot > 0 else 0.0
 
     # --- phases ----------------------------------------------------------------------------
 
@@ -189,9 +196,12 @@ class HopController:
                 # The baseline ends its landing wherever it bounced to: move back to h0.
                 self._start_stand(t, z_hat, first=self.mode == "stiff")
         if self.phase == "done":
-            return self._hold(p.h0, stance=True), (p.h0, 0.0, 0.0)
+            return self._hold(p.h0 + self._sink(self.mg), stance=True), (p.h0, 0.0, 0.0)
         z, zdot, zddot, _ = self._traj.state(t)
-        ref = LegReference(P_d=np.array([0.0, -z]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
+        # The leg is longer than the planned body height by what the foot sinks under the
+        # planned ground force m (g + a_d).
+        length = z + self._sink(self.m * (G + zddot))
+        ref = LegReference(P_d=np.array([0.0, -length]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
         return ref, (z, zdot, zddot)
 
     def _hold(self, length: float, stance: bool) -> LegReference:
@@ -237,4 +247,4 @@ def controller_from_config(cfg, model: LegModel, mode: str = "compliant", hops: 
                          flight_gains=gains_from_config(cfg, flight=True),
                          stiff_k_pq=np.array(st.k_pq_Nm_per_rad or [0.0] * n, dtype=float),
                          stiff_k_dq=np.array(st.k_dq_Nm_s_per_rad or [0.0] * n, dtype=float),
-                         mode=mode, hops=hops or cfg.hop.hops)
+                         mode=mode, hops=hops or cfg.hop.hops, k_foot=cfg.robot.foot_stiffness_N_per_m)

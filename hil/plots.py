@@ -36,3 +36,96 @@ def plot_plan(plan, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _phase_spans_from_log(t, phase) -> list[tuple[str, float, float]]:
+    spans = []
+    start = 0
+    for i in range(1, len(t) + 1):
+        if i == len(t) or phase[i] != phase[start]:
+            spans.append((str(phase[start]), float(t[start]), float(t[i - 1])))
+            start = i
+    return spans
+
+
+def plot_run(log: dict, out_dir: Path, joints: tuple[str, ...], truth: dict | None = None) -> list[Path]:
+    """The paper's figures 5 (joint torque and angle), 6 (body z, zdot, zddot) and 7 (foot)."""
+    from hil.telemetry import data_rows
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = data_rows(log)
+    col = {k: np.asarray([log[k][i] for i in rows]) for k in log if k != "event"}
+    t = col["t_s"].astype(float)
+    spans = _phase_spans_from_log(t, col["phase"])
+    tr = {k: np.asarray(v, dtype=float) for k, v in truth.items() if k != "contact"} if truth else None
+    paths = []
+
+    # Figure 5: joint torque and angle, desired vs actual
+    fig, axes = plt.subplots(2, len(joints), sharex=True, figsize=(6 * len(joints), 7), squeeze=False)
+    for j, name in enumerate(joints):
+        ax = axes[0][j]
+        shade_phases(ax, spans)
+        ax.plot(t, col[f"tau_d_{name}"], label="tau_d (eq. 11)")
+        ax.plot(t, col[f"tau_hat_{name}"], label="tau_hat (Kalman)")
+        short = name.split("_")[0]
+        if tr is not None and f"tau_{short}_Nm" in tr:
+            ax.plot(tr["t_s"], tr[f"tau_{short}_Nm"], "k", lw=0.8, alpha=0.7, label="true (emulator)")
+        ax.set_ylabel(f"{name} torque [N*m]")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        ax = axes[1][j]
+        shade_phases(ax, spans)
+        ax.plot(t, col[f"q_d_{name}"], label="q_d")
+        ax.plot(t, col[f"q_a_{name}"], label="q_a")
+        ax.set_ylabel(f"{name} angle [rad]")
+        ax.set_xlabel("t [s]")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Figure 5: joint torque and angle, desired vs actual")
+    fig.tight_layout()
+    paths.append(out_dir / "fig5_joints.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+
+    # Figure 6: body position, velocity, acceleration
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
+    keys = (("z_d", "z_hat", "z_m", "z [m]"), ("zdot_d", "zdot_hat", "zdot_m_s", "zdot [m/s]"),
+            ("zddot_d", None, None, "zddot [m/s^2]"))
+    for ax, (kd, ke, kt, label) in zip(axes, keys):
+        shade_phases(ax, spans)
+        ax.plot(t, col[kd], label="planned")
+        if ke:
+            ax.plot(t, col[ke], label="estimated (from replies)")
+        if tr is not None:
+            if kt:
+                ax.plot(tr["t_s"], tr[kt], "k", lw=0.8, alpha=0.7, label="true (emulator)")
+            elif len(tr["t_s"]) > 2:
+                acc = np.gradient(tr["zdot_m_s"], tr["t_s"])
+                ax.plot(tr["t_s"], acc, "k", lw=0.6, alpha=0.6, label="true (emulator)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("Figure 6: body position, velocity and acceleration")
+    fig.tight_layout()
+    paths.append(out_dir / "fig6_body.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+
+    # Figure 7: foot position relative to the hip
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    for ax, axis in zip(axes, ("x", "z")):
+        shade_phases(ax, spans)
+        ax.plot(t, col[f"P_d_{axis}"], label=f"P_d,{axis}")
+        ax.plot(t, col[f"P_a_{axis}"], label=f"P_a,{axis}")
+        ax.set_ylabel(f"foot {axis} [m]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("Figure 7: foot position relative to the hip, desired vs actual")
+    fig.tight_layout()
+    paths.append(out_dir / "fig7_foot.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    return paths

@@ -68,6 +68,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     clock = Clock(period, lockstep=lockstep)
     rt = realtime_setup(cpu=None) if realtime else {}
     error: BaseException | None = None
+    peak_tau_hat = np.zeros(n)
     t = 0.0
     phase = "init"
     bus = None
@@ -78,8 +79,10 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
         with bus:
             states = bus.enable()
             q_a = np.array([s.q_rad for s in states])
-            # The command in force: hold with zero gains (what enable() sent).
-            last = (q_a.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+            # The command that produced the torque a reply reports is the one in force BEFORE
+            # the command that reply answers: enable() left a zero-gain hold in force.
+            hold = (q_a.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+            in_force, last = hold, hold
             kf.reset(np.array([s.tau_Nm for s in states]))
             cmds = None
             with gc_paused():
@@ -87,12 +90,14 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                     t = clock.wait()
                     if cmds is not None:
                         states = bus.cycle(cmds, timeout)
+                        in_force, last = last, sent
                     q_a = np.fromiter((s.q_rad for s in states), float, n)
                     qdot_a = np.fromiter((s.qdot_rad_s for s in states), float, n)
                     tau_meas = np.fromiter((s.tau_Nm for s in states), float, n)
                     fresh = np.fromiter((s.fresh for s in states), bool, n)
-                    tau_model = driver_law_torque(*last, q_a, qdot_a)
+                    tau_model = driver_law_torque(*in_force, q_a, qdot_a)
                     tau_hat = kf.step(tau_model, tau_meas, fresh)
+                    np.maximum(peak_tau_hat, np.abs(tau_hat), out=peak_tau_hat)
                     J = model.foot_jacobian(q_a)
                     P_a = model.foot_position(q_a)
                     data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, fresh, model.gravity_torques(q_a))
@@ -103,7 +108,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                         phase = info.phase
                     cmds = [JointCommand(float(cmd.q_d[i]), float(cmd.qdot_d[i]), float(cmd.k_pq[i]),
                                          float(cmd.k_dq[i]), float(cmd.tau_ff[i])) for i in range(n)]
-                    last = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
+                    sent = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
                     compute_us = clock.done()
                     if tel:
                         tel.row(clock.k - 1, _row(t, clock, info, cmd, data, bus, compute_us))
@@ -122,6 +127,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 tel.event(t, clock.k, "done", "done")
             tel.close()
     summary = _summary(ctrl, clock, bus, error, rt, mode)
+    summary["peak_tau_hat_Nm"] = {name: float(v) for name, v in zip(names, peak_tau_hat)}
     return RunResult(summary=summary, log_path=Path(log_path) if log_path else None, error=error)
 
 

@@ -1,0 +1,77 @@
+"""`hil hop`: the paper's hop on a real leg or on the emulator, alike."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def register(sub, common) -> None:
+    p = sub.add_parser("hop", parents=[common], help="run N hops (real leg or emulator)",
+                       description="Enable the motors, hop N times with the paper's compliant "
+                                   "controller (or the stiff baseline), stop them safely, and "
+                                   "print a summary. Needs --yes: it moves the leg.")
+    p.add_argument("--hops", metavar="N", type=int, default=None, help="number of hops (default: the config's hop.hops)")
+    p.add_argument("--log", metavar="FILE", default=None, help="telemetry CSV, one row per cycle")
+    p.add_argument("--log-every", metavar="CYCLES", type=int, default=1,
+                   help="log every Nth cycle (5 at 1 kHz logs every 5 ms, as the paper)")
+    p.add_argument("--controller", choices=("compliant", "stiff"), default="compliant",
+                   help="compliant: impedance + hybrid force/position (the paper); stiff: the baseline")
+    p.add_argument("--lockstep", action="store_true",
+                   help="no wall clock: wait for every reply (only against `hil emulate --lockstep`)")
+    p.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO (needs the privilege)")
+    p.add_argument("--yes", action="store_true", help="confirm: this moves the leg")
+    p.set_defaults(func=run)
+
+
+def confirm(args, what: str) -> None:
+    """Refuse to move anything without --yes (or a typed 'yes' on a terminal)."""
+    if args.yes:
+        return
+    if sys.stdin.isatty():
+        print(f"{what}\nType 'yes' to go on: ", end="", file=sys.stderr, flush=True)
+        if sys.stdin.readline().strip().lower() == "yes":
+            return
+    raise PermissionError(f"not confirmed: {what} (add --yes)")
+
+
+def run(args) -> int:
+    from hil.cli import bus_options
+    from hil.config import load_config
+    from hil.run import run_hop
+
+    cfg = load_config(args.config)
+    if args.hops is not None and args.hops < 1:
+        raise ValueError("--hops must be at least 1")
+    opts = bus_options(args, cfg)
+    chans = ", ".join(opts["channel_map"].get(c, c) for c in cfg.channels)
+    confirm(args, f"hil hop: enables {len(cfg.joints)} motors on {opts['interface']} {chans} and hops "
+                  f"{args.hops or cfg.hop.hops} time(s) with the {args.controller} controller.")
+    result = run_hop(cfg, interface=opts["interface"], channel_map=opts["channel_map"],
+                     mode=args.controller, hops=args.hops, log_path=args.log, lockstep=args.lockstep,
+                     decimate=args.log_every, realtime=args.realtime,
+                     bus_kwargs={"bitrate": opts["bitrate"]} if opts["bitrate"] else None)
+    print_summary(result.summary, args.json)
+    if result.error is not None:
+        from hil.errors import one_line_error
+        msg = one_line_error(result.error) or f"{type(result.error).__name__}: {result.error}"
+        print(f"hil hop: stopped: {msg} (motors damped and disabled)", file=sys.stderr)
+        return 130 if isinstance(result.error, KeyboardInterrupt) else 1
+    return 0
+
+
+def print_summary(s: dict, as_json: bool) -> None:
+    if as_json:
+        json.dump(s, sys.stdout, indent=2, default=float)
+        print()
+        return
+    fmt = lambda xs: ", ".join(f"{x:.3f}" for x in xs) or "-"  # noqa: E731
+    print(f"controller        {s['controller']}: {s['hops_completed']}/{s['hops_planned']} hops")
+    print(f"lift-off speed    {fmt(s['liftoff_speed_m_s'])} m/s (estimated from the joints)")
+    print(f"apex rise         {fmt(s['apex_rise_est_m'])} m (ballistic, from the lift-off speed)")
+    print(f"peak |tau_hat|    " + ", ".join(f"{k} {v:.1f}" for k, v in s.get("peak_tau_hat_Nm", {}).items()) + " N*m")
+    print(f"landing peak F    {fmt(s['landing_peak_F_hat_N'])} N (estimated)")
+    print(f"cycles            {s['cycles']}, overruns {s['overruns']}, compute p50 "
+          f"{s['compute_us']['p50']:.0f} us, p99 {s['compute_us']['p99']:.0f} us")
+    if s.get("fault"):
+        print(f"fault             {s['fault']}")

@@ -1,0 +1,160 @@
+"""``hil status`` (one table) and ``hil monitor`` (a live table until Ctrl-C).
+
+Both read with ``MotorBus.query``: the protocol's query frames (MIT: a zero-gain, zero-torque
+command, which the firmware only stores in rest mode; ODrive: RTR requests for the encoder
+estimates and torques). Neither ever calls ``enable``; leaving the bus sends damping then
+disable like every diag command (harmless on a motor that was never enabled).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import sys
+import time
+
+from hil.diag.common import EXIT_FAIL, DiagError, error_words, motor_mode, silent_message
+from hil.diag.table import fmt, format_table
+
+HEADERS = ("joint", "bus", "ID", "protocol", "mode", "q [rad]", "qdot [rad/s]", "tau [N*m]",
+           "temp [C]", "error", "age [ms]")
+
+
+def state_rows(bus, specs, answered) -> list[dict]:
+    rows = []
+    states = bus.last_states or []
+    for i, s in enumerate(specs):
+        js = states[i] if i < len(states) else None
+        rows.append({
+            "joint": s.joint, "channel": s.channel, "motor_id": s.motor_id,
+            "protocol": s.protocol, "mode": motor_mode(bus, i),
+            "q_rad": js.q_rad if js else None, "qdot_rad_s": js.qdot_rad_s if js else None,
+            "tau_Nm": js.tau_Nm if js else None,
+            "temperature_C": js.temperature_C if js else None,
+            "error": js.error if js else None,
+            "error_text": error_words(s, js.error) if js else "-",
+            "age_s": js.age_s if js else None,
+            "answered": bool(answered[i]),
+        })
+    return rows
+
+
+def table_text(rows, extra_headers=(), extra=None) -> str:
+    lines = []
+    for k, r in enumerate(rows):
+        age = r["age_s"]
+        cells = [r["joint"], r["channel"], str(r["motor_id"]), r["protocol"], r["mode"],
+                 fmt(r["q_rad"], 4), fmt(r["qdot_rad_s"], 3), fmt(r["tau_Nm"], 2),
+                 fmt(r["temperature_C"], 0), r["error_text"] if r["answered"] else "no reply",
+                 "-" if age is None or not math.isfinite(age) else f"{age * 1e3:.1f}"]
+        if extra is not None:
+            cells += extra[k]
+        lines.append(cells)
+    return format_table(HEADERS + tuple(extra_headers), lines)
+
+
+def read_status(bus, specs, attempts: int = 3):
+    """Query until every motor has answered once (at most ``attempts`` exchanges)."""
+    answered = [False] * len(specs)
+    for _ in range(attempts):
+        states = bus.query()
+        for i, js in enumerate(states):
+            answered[i] = answered[i] or js.fresh
+        if all(answered):
+            break
+    return answered
+
+
+class Monitor:
+    """Per-motor reply rate (over the last second) and counters from ``MotorBus.stats``."""
+
+    def __init__(self, bus, specs, window_s: float = 1.0) -> None:
+        self.bus, self.specs, self.window_s = bus, specs, window_s
+        self.t0 = time.monotonic()
+        self.samples: collections.deque = collections.deque()
+        self.queries = 0
+        self.faults: list[str] = []
+        self.answered = [False] * len(specs)
+
+    def tick(self) -> None:
+        from drivers.errors import SafetyFault
+
+        try:
+            states = self.bus.query()
+        except SafetyFault as e:  # a silent motor (watchdog), an error frame: show, go on
+            self.faults.append(str(e))
+            states = self.bus.last_states
+        self.queries += 1
+        for i, js in enumerate(states):
+            self.answered[i] = self.answered[i] or js.fresh
+        now = time.monotonic()
+        stats = self.bus.stats
+        self.samples.append((now, [stats[s.joint].replies for s in self.specs]))
+        while self.samples and now - self.samples[0][0] > self.window_s:
+            self.samples.popleft()
+
+    def rates(self) -> list[float]:
+        if len(self.samples) < 2:
+            return [0.0] * len(self.specs)
+        (ta, a), (tb, b) = self.samples[0], self.samples[-1]
+        dt = tb - ta
+        return [(y - x) / dt if dt > 0 else 0.0 for x, y in zip(a, b)]
+
+    def per_motor(self) -> list[dict]:
+        stats = self.bus.stats
+        out = []
+        for s, rate in zip(self.specs, self.rates()):
+            st = stats[s.joint]
+            out.append({"joint": s.joint, "replies": st.replies, "missing": st.missing,
+                        "late": st.late, "malformed": st.malformed, "reply_rate_Hz": rate})
+        return out
+
+    def text(self, rate_Hz: float) -> str:
+        rows = state_rows(self.bus, self.specs, self.answered)
+        pm = self.per_motor()
+        extra = [[f"{m['reply_rate_Hz']:.0f}", str(m["replies"]), str(m["missing"]),
+                  str(m["late"])] for m in pm]
+        head = (f"hil monitor: {len(self.specs)} motor(s), query rate {rate_Hz:g} Hz, "
+                f"{time.monotonic() - self.t0:.1f} s; Ctrl-C to stop")
+        body = table_text(rows, ("rate [Hz]", "replies", "missing", "late"), extra)
+        tail = f"\nlast fault: {self.faults[-1]}" if self.faults else ""
+        return head + "\n" + body + tail
+
+
+def run_monitor(args, st, specs, bus) -> dict:
+    from hil.diag.motion import Ticker
+
+    mon = Monitor(bus, specs)
+    tty = sys.stdout.isatty() and not args.json
+    display_period = 0.1 if tty else 1.0
+    ticker = Ticker(args.rate)
+    t_display = 0.0
+    started = time.monotonic()
+    interrupted = False
+    if not args.json and not tty:
+        print(f"monitoring {', '.join(s.joint for s in specs)} at {args.rate:g} Hz; "
+              "Ctrl-C to stop", flush=True)
+    try:
+        while True:
+            mon.tick()
+            now = time.monotonic()
+            if not any(mon.answered) and now - started > max(0.5, 5.0 / args.rate):
+                raise DiagError(silent_message(specs), EXIT_FAIL)
+            if args.duration is not None and now - started >= args.duration:
+                break
+            if not args.json and now - t_display >= display_period:
+                t_display = now
+                text = mon.text(args.rate)
+                if tty:
+                    sys.stdout.write("\x1b[H\x1b[2J" + text + "\n")
+                    sys.stdout.flush()
+                else:
+                    print(text + "\n", flush=True)
+            ticker.wait()
+    except KeyboardInterrupt:
+        interrupted = True
+    return {"command": "monitor", "duration_s": time.monotonic() - started,
+            "rate_Hz": args.rate, "queries": mon.queries, "interrupted": interrupted,
+            "motors": [dict(r, **m) for r, m in zip(state_rows(bus, specs, mon.answered),
+                                                     mon.per_motor())],
+            "faults": mon.faults}

@@ -1,0 +1,103 @@
+"""Eq. 8-11 as pure functions, the Kalman torque estimate, and the hop state machine's logic."""
+
+import numpy as np
+import pytest
+
+from hil.config import G, load_config
+from hil.control import (Gains, LegData, LegReference, compliant_step, force_from_torque, force_loop,
+                         impedance_force, joint_torque, position_loop)
+from hil.estimation import TorqueKalman, driver_law_torque
+from hil.model import load_model
+
+
+@pytest.fixture(scope="module")
+def leg():
+    return load_model(load_config())
+
+
+def test_eq11_sign_a_short_leg_pushes_harder():
+    """DESIGN.md's check: a leg shorter than planned has P_a,z > P_d,z, so F_z grows."""
+    K_p, K_d = np.array([2000.0, 15000.0]), np.array([100.0, 1000.0])
+    P_d, V = np.array([0.0, -0.68]), np.zeros(2)
+    F_nominal = impedance_force(P_d, V, P_d, V, 0.0, K_p, K_d, 97.0, stance=True)
+    F_short = impedance_force(np.array([0.0, -0.66]), V, P_d, V, 0.0, K_p, K_d, 97.0, stance=True)
+    assert F_nominal == pytest.approx([0.0, 97.0 * G])
+    assert F_short[1] > F_nominal[1]
+    # damping acts on the velocity error, not the absolute velocity
+    F_moving = impedance_force(P_d, np.array([0.0, -1.0]), P_d, np.array([0.0, -1.0]), 0.0, K_p, K_d, 97.0, True)
+    assert F_moving == pytest.approx(F_nominal)
+    # no gravity feed-forward with the foot in the air
+    assert impedance_force(P_d, V, P_d, V, 3.0, K_p, K_d, 97.0, stance=False) == pytest.approx([0.0, 0.0])
+
+
+def test_joint_torques_push_the_body_up(leg):
+    """tau_d = -J^T F extends the knee for an upward F (negative knee torque in our URDF),
+    and force_from_torque inverts it."""
+    q = leg.inverse_kinematics(np.array([0.0, -0.68]))
+    J = leg.foot_jacobian(q)
+    F = np.array([0.0, 1000.0])
+    tau = joint_torque(J, F)
+    assert tau[1] < 0
+    assert force_from_torque(J, tau) == pytest.approx(F)
+    g = leg.gravity_torques(q)
+    assert force_from_torque(J, joint_torque(J, F, g), g) == pytest.approx(F)
+
+
+def test_eq8_eq9_signs():
+    tau_d, tau_hat = np.array([10.0, -300.0]), np.array([8.0, -280.0])
+    # the actual torque falls short: the force loop asks for more, in the same direction
+    tau_f = force_loop(tau_d, tau_hat, 0.5)
+    assert tau_f == pytest.approx([11.0, -310.0])
+    # the joint lags its target: the position loop pulls it forward
+    tau_q = position_loop(np.array([1.0, 1.0]), np.zeros(2), np.array([0.9, 1.1]), np.zeros(2),
+                          np.array([100.0, 100.0]), np.array([2.0, 2.0]))
+    assert tau_q == pytest.approx([10.0, -10.0])
+
+
+def _data(leg, q, qdot=np.zeros(2), tau_hat=np.zeros(2)):
+    J = leg.foot_jacobian(q)
+    return LegData(0.0, q, qdot, tau_hat, tau_hat, leg.foot_position(q), J @ qdot, J,
+                   np.ones(2, bool), leg.gravity_torques(q))
+
+
+def test_compliant_step_maps_onto_one_mit_frame_and_torque_mode(leg):
+    q = leg.inverse_kinematics(np.array([0.0, -0.68]))
+    gains = Gains(K_p=np.array([2000.0, 15000.0]), K_d=np.array([100.0, 1000.0]), k_pr=0.3,
+                  k_pq=np.array([80.0, 80.0]), k_dq=np.array([4.0, 4.0]))
+    ref = LegReference(P_d=np.array([0.0, -0.68]), V_d=np.zeros(2), a_d=0.0, stance=True)
+    q_d = q + np.array([0.01, -0.02])
+    cmd = compliant_step(_data(leg, q), ref, q_d, np.zeros(2), gains, 97.0)
+    assert cmd.k_pq == pytest.approx([80.0, 80.0]) and cmd.q_d == pytest.approx(q_d)
+    assert cmd.tau_ff == pytest.approx(force_loop(cmd.tau_d, np.zeros(2), 0.3))
+    tm = compliant_step(_data(leg, q), ref, q_d, np.zeros(2),
+                        Gains(gains.K_p, gains.K_d, gains.k_pr, gains.k_pq, gains.k_dq, torque_mode=True), 97.0)
+    assert tm.k_pq == pytest.approx([0.0, 0.0]) and tm.k_dq == pytest.approx([0.0, 0.0])
+    assert tm.tau_ff == pytest.approx(cmd.tau_ff + 80.0 * (q_d - q))
+
+
+def test_kalman_tracks_a_lagged_noisy_torque():
+    rng = np.random.default_rng(7)
+    dt, lag, n = 1e-3, 4e-4, 2
+    kf = TorqueKalman(n, dt, lag, process_noise_Nm=3.0, measurement_noise_Nm=6.0)
+    kf.reset(np.zeros(n))
+    tau = np.zeros(n)
+    errs, raw = [], []
+    for k in range(3000):
+        tau_model = np.array([50 * np.sin(k * dt * 6), -300 - 200 * np.sin(k * dt * 3)])
+        a = np.exp(-dt / lag)
+        tau = a * tau + (1 - a) * tau_model + rng.normal(0, 1.0, n)   # the model is not exact
+        meas = tau + rng.normal(0, 6.0, n)
+        est = kf.step(tau_model, meas, np.ones(n, bool))
+        errs.append(est - tau)
+        raw.append(meas - tau)
+    rms_est = np.sqrt(np.mean(np.square(errs[100:]), axis=0))
+    rms_raw = np.sqrt(np.mean(np.square(raw[100:]), axis=0))
+    assert np.all(rms_est < 0.6 * rms_raw)
+
+
+def test_kalman_skips_missing_readings():
+    kf = TorqueKalman(2, 1e-3, 4e-4, 3.0, 6.0)
+    kf.reset(np.array([0.0, 0.0]))
+    est = kf.step(np.array([10.0, 10.0]), np.array([1000.0, 10.0]), np.array([False, True]))
+    assert abs(est[0] - 10.0) < 1.0   # the missing (absurd) reading did not pull joint 0
+    assert driver_law_torque(1.0, 0.0, 5.0, 100.0, 2.0, 0.9, 1.0) == pytest.approx(100 * 0.1 - 2.0 + 5.0)
