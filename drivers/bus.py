@@ -623,10 +623,10 @@ class MotorBus:
         if not targets:
             return self.last_states
         timeout = max(self.reply_timeout_s, 0.002) if timeout_s is None else timeout_s
-        # 1. zero-gain query until every target has answered
+        # 1. zero-gain query (damping for a damped joint) until every target has answered
         todo = list(targets)
         for _ in range(self.safety.enable_retries):
-            self._run(todo, lambda m: m.adapter.query_frames(), timeout, required=False)
+            self._run(todo, _Motor.mode_frames, timeout, required=False)
             todo = [m for m in todo if not m.fresh]
             if not todo:
                 break

@@ -542,3 +542,49 @@ def test_faults_share_one_base():
     for cls in (SoftLimitFault, WatchdogFault, BusFault, MotorErrorFault, LimitFault):
         assert issubclass(cls, SafetyFault) and issubclass(cls, DriverError)
     assert issubclass(EncodeError, ValueError)
+
+
+def test_re_enable_after_a_fault(peers, channel):
+    peer, mb = make(peers, channel)
+    with mb:
+        mb.enable()
+        peer.mit[1].p_rad = 2.5
+        with pytest.raises(SoftLimitFault):
+            mb.cycle([hold(), hold()])
+        with pytest.raises(SoftLimitFault, match="not enabling"):
+            mb.enable(["j0"])
+        assert mb.modes["j0"] == "damping"
+        peer.mit[1].p_rad = 0.3
+        n = len(decoded(peer, 1))
+        mb.enable(["j0"])
+        assert mb.modes == {"j0": "enabled", "j1": "enabled"}
+        # the damped joint stays damped until motor mode is re-entered: no limp query
+        seq = decoded(peer, 1)[n:]
+        enter = seq.index(mit.Special.ENTER_MOTOR_MODE)
+        assert enter >= 1 and all(is_damping(c) for c in seq[:enter])
+        assert seq[enter + 1].p_des_rad == pytest.approx(0.3, abs=AK80_9.step("p_des"))
+
+
+def test_damiao_layout_on_the_bus(peers, channel):
+    peer = peers(channel)
+    peer.add_mit(0x13, AK80_9, master_id=0x23, layout="damiao", error=1)  # 1: enabled
+    peer.start()
+    spec = mit_spec("j", channel, 0x13, master_id=0x23, reply_layout="damiao")
+    with MotorBus([spec], interface="virtual", reply_timeout_s=TIMEOUT, safety=FAST) as mb:
+        mb.enable()
+        s = mb.cycle([hold()])[0]
+        assert s.fresh and s.error == 1 and s.temperature_C == 30.0
+        peer.mit[0x13].error = 0xB
+        with pytest.raises(MotorErrorFault, match="MOS over-temperature"):
+            mb.cycle([hold()])
+
+
+def test_a_bus_never_closed_is_safe_stopped_when_collected(peers, channel):
+    import gc
+    peer, mb = make(peers, channel)
+    mb.enable()
+    mb.cycle([hold(), hold()])
+    del mb
+    gc.collect()
+    for mid in (1, 2):
+        assert_safe_stop(peer, mid)

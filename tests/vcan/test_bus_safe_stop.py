@@ -98,6 +98,13 @@ def test_kernel_filters_and_error_frames(vcan_channel, motors, can_bus):
         states = bus.cycle([None, None])
         assert all(s.fresh for s in states)
         assert bus.bus_stats[vcan_channel].unknown_id == 1
+        # error frames pass the kernel filters (socketcan's separate error mask)
+        other.send(can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8),
+                               is_extended_id=False))
+        time.sleep(0.05)
+        with pytest.raises(BusFault, match="bus-off"):
+            bus.cycle([None, None])
+        assert bus.bus_stats[vcan_channel].error_frames == 1
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
