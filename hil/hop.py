@@ -178,7 +178,8 @@ class HopController:
                     raise HopFault(f"no lift-off detected {LIFTOFF_TIMEOUT_S} s after the push ended "
                                    f"(F_hat_z = {F_hat[1]:.0f} N)")
                 else:  # hold the take-off length (flight gains) until the foot leaves
-                    return self._hold(p.h2, stance=False), (p.h2, 0.0, 0.0)
+                    tau = t - self._traj.t_end  # the plan goes on ballistic from P3
+                    return self._hold(p.h2, stance=False), (p.h2 + p.v1 * tau - 0.5 * G * tau * tau, p.v1 - G * tau, -G)
         if self.phase == "flight":
             t_lo = self._lo[0]
             compressed = -data.P_a[1] < p.h2 - TOUCHDOWN_COMPRESSION_M
