@@ -14,6 +14,8 @@ Public API::
         └── BusFault                         error frame, bus-off, send/recv failed
                                              (.channel)
 
+A cycle that finds several faults raises the first; the others are in its
+``also`` list, and every fault ever raised is in ``MotorBus.faults``.
 Every ``SafetyFault`` leaving ``MotorBus.cycle`` has already put the affected
 joint(s) in damping; leaving the ``with MotorBus(...)`` block then damps and
 disables every motor.  Catching a fault and carrying on is allowed but the
@@ -69,6 +71,7 @@ class SafetyFault(DriverError):
     def __init__(self, reason: str, joint: str | None = None) -> None:
         self.reason = reason
         self.joint = joint
+        self.also: list[SafetyFault] = []
         who = f"joint {joint!r}: " if joint is not None else ""
         super().__init__(f"{self.kind} fault: {who}{reason}")
 
