@@ -23,7 +23,9 @@ class LoopStats:
     cycles: int = 0
     overruns: int = 0
     late_us: list = field(default_factory=list)      # start lateness of each cycle, us
-    compute_us: list = field(default_factory=list)   # time from start to end of the cycle's work
+    bus_us: list = field(default_factory=list)       # sending and waiting for the replies
+    compute_us: list = field(default_factory=list)   # everything else in the cycle: decode
+                                                     # to plain data, Kalman, controller, log
 
 
 class Clock:
@@ -66,8 +68,14 @@ class Clock:
         self.stats.cycles += 1
         return t
 
+    def io_done(self) -> None:
+        """Mark the end of the bus exchange (send + collect) of this cycle."""
+        now = time.perf_counter()
+        self.stats.bus_us.append((now - self._start) * 1e6)
+        self._start = now
+
     def done(self) -> float:
-        """Mark the end of the cycle's work; returns its compute time in us."""
+        """Mark the end of the cycle's work; returns its host compute time (after io_done) in us."""
         us = (time.perf_counter() - self._start) * 1e6
         self.stats.compute_us.append(us)
         return us

@@ -91,6 +91,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                     if cmds is not None:
                         states = bus.cycle(cmds, timeout)
                         in_force, last = last, sent
+                    clock.io_done()
                     q_a = np.fromiter((s.q_rad for s in states), float, n)
                     qdot_a = np.fromiter((s.qdot_rad_s for s in states), float, n)
                     tau_meas = np.fromiter((s.tau_Nm for s in states), float, n)
@@ -162,6 +163,7 @@ def _summary(ctrl: HopController, clock: Clock, bus: MotorBus | None, error, rt:
         "overruns": clock.stats.overruns,
         "cycle_lateness_us": _percentiles(clock.stats.late_us),
         "compute_us": _percentiles(clock.stats.compute_us),
+        "bus_us": _percentiles(clock.stats.bus_us),
         "frames": {j: {"replies": st.replies, "missing": st.missing, "late": st.late,
                        "malformed": st.malformed, "clamped": dict(st.clamped)} for j, st in stats.items()},
         "realtime": rt,
