@@ -134,6 +134,8 @@ class Emulator:
             key = (ch, arbitration_id)
             if len(self._heard) == len(self.devices) and key in self._seen_ids:
                 out.extend(self.advance())
+                if self.finished:          # the process ends at the exit time: no answer
+                    return out
             self._heard.add(dev.index)
             self._seen_ids.add(key)
         self.stats.frames_in += 1
