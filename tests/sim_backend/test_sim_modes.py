@@ -1,0 +1,134 @@
+"""Lockstep determinism over a virtual bus, real-time mode, the offline mode, the drivers'
+MotorBus on the emulator (SimBus seam and virtual bus), and the truth log."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+import pytest
+
+from sim_helpers import Host, unique_channel
+
+from drivers.bus import MotorBus
+from drivers.motor import JointCommand, JointMap
+from drivers.protocols import mit
+from hil.config import G
+from sim_backend.server import Emulator, EmulatorThread, Offline, SimBus
+from sim_backend.truth import columns
+
+
+def stand_pd(emu_specs, q_d, kp=2000.0, kd=60.0, tau_ff=(0.0, 0.0)):
+    """Frames of one joint PD command per motor (what a controller would send)."""
+    frames = []
+    for i, s in enumerate(emu_specs):
+        p, v, kp_m, kd_m, t = JointMap(s).to_motor(q_d[i], 0.0, kp, kd, tau_ff[i])
+        frames.append((s.motor_id, mit.pack_command(p, v, kp_m, kd_m, t, s.mit_ranges)[0]))
+    return frames
+
+
+def scripted_run(cfg, periods=300):
+    """Enter motor mode, then hold the standing pose with PD; every reply byte, and the truth."""
+    channel = unique_channel()
+    truth = io.StringIO()
+    with EmulatorThread(cfg, channel_map={"can0": channel}, truth_log=truth) as emu, Host(channel) as host:
+        specs = emu.emulator.specs
+        q0 = emu.emulator.plant.q_joint        # test set-up only: the controller gets no such thing
+        seen = []
+        for s in specs:
+            host.send(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame)
+        seen += [bytes(m.data) for m in host.replies(len(specs))]
+        frames = stand_pd(specs, q0)
+        for _ in range(periods):
+            for aid, data in frames:
+                host.send(aid, data)
+            seen += [bytes(m.data) for m in host.replies(len(specs))]
+        text = truth.getvalue()
+    return seen, text, emu.report
+
+
+def test_lockstep_is_deterministic(leg_cfg):
+    a_replies, a_truth, a_rep = scripted_run(leg_cfg)
+    b_replies, b_truth, _ = scripted_run(leg_cfg)
+    assert a_replies == b_replies              # noise is seeded; time is the frames' count
+    assert a_truth == b_truth
+    assert a_rep.mode == "lockstep" and a_rep.stats["periods"] == 300
+    assert len(set(a_replies)) > 100           # and not trivially constant
+
+
+def test_truth_log_columns_and_rows(leg_cfg):
+    _, text, _ = scripted_run(leg_cfg, periods=50)
+    rows = list(csv.reader(io.StringIO(text)))
+    head = rows[0]
+    assert head[:12] == ["t_s", "z_m", "zdot_m_s", "q_hip_rad", "q_knee_rad", "qdot_hip_rad_s",
+                         "qdot_knee_rad_s", "tau_hip_Nm", "tau_knee_Nm", "grf_z_N", "grf_x_N",
+                         "contact"]
+    assert len(rows) == 1 + 50
+    assert float(rows[1][0]) == pytest.approx(0.001) and float(rows[-1][0]) == pytest.approx(0.05)
+    assert columns(["shaft"], False, False) == ["t_s", "q_shaft_rad", "qdot_shaft_rad_s",
+                                                "tau_shaft_Nm", "tau_em_shaft_Nm"]
+
+
+def test_real_time_mode_paces_with_the_clock_and_reports(leg_cfg, channel):
+    with EmulatorThread(leg_cfg, channel_map={"can0": channel}, lockstep=False, duration_s=0.3) as emu, \
+            Host(channel) as host:
+        host.send(1, mit.Special.ENTER_MOTOR_MODE.frame)
+        (r,) = host.replies(1)
+        assert r.data[0] == 1
+        emu._thread.join(10.0)
+    rep = emu.report
+    assert rep.mode == "realtime" and rep.end_reason == "duration 0.3 s"
+    assert rep.emulated_s == pytest.approx(0.3)
+    assert rep.real_time_factor > 0 and rep.overruns >= 0
+    assert "real-time factor" in rep.line()
+
+
+def test_offline_stands_the_leg_and_releases_the_rig(leg_cfg):
+    with Offline(leg_cfg) as off:
+        emu = off.emulator
+        specs = emu.specs
+        off.cycle([(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame) for s in specs])
+        q0 = emu.plant.q_joint
+        # joint PD around the standing pose, no feed-forward: it sags a little, then carries m g
+        frames = stand_pd(specs, q0, kp=3000.0, kd=80.0)
+        replies = []
+        for _ in range(1500):
+            replies = off.cycle(frames)
+        assert len(replies) == len(specs)
+        assert emu.stats.released_at_s == pytest.approx(0.002)
+        assert not emu.plant.held and emu.plant.contact
+        assert emu.plant.grf_z_N == pytest.approx(emu.plant.leg.mass_kg * G, rel=0.02)
+        assert abs(emu.plant.zdot) < 0.01
+        assert off.t_s == pytest.approx(1.501)
+
+
+def test_motorbus_runs_on_the_emulator_through_simbus(leg_cfg):
+    emu = Emulator(leg_cfg)
+    with MotorBus(emu.specs, interface="sim", bus_factory=SimBus.factory(emu),
+                  handle_signals=False) as bus:
+        bus.enable()
+        states = bus.query()
+        q0 = [s.q_rad for s in states]
+        true_q = emu.plant.q_joint
+        assert q0 == pytest.approx(true_q, abs=2e-3)      # wire quantisation only
+        for _ in range(500):
+            states = bus.cycle([JointCommand(q0[i], 0.0, 3000.0, 80.0, 0.0) for i in range(2)])
+        assert all(s.fresh for s in states)
+        assert [s.q_rad for s in states] == pytest.approx(emu.plant.q_joint, abs=0.02)
+        assert not emu.plant.held
+        assert bus.stats["knee"].missing == 0
+    emu.close()
+
+
+def test_motorbus_over_a_virtual_bus(leg_cfg, channel):
+    with EmulatorThread(leg_cfg, channel_map={"can0": channel}) as emu:
+        specs = emu.emulator.specs
+        with MotorBus(specs, interface="virtual", handle_signals=False, reply_timeout_s=5.0) as bus:
+            bus.enable()
+            q0 = [s.q_rad for s in bus.query()]
+            for _ in range(100):
+                states = bus.cycle([JointCommand(q0[i], 0.0, 3000.0, 80.0, 0.0) for i in range(2)])
+            assert all(s.fresh and s.error == 0 for s in states)
+            assert all(math.isfinite(s.tau_Nm) for s in states)
+    assert emu.report.stats["replies_out"] == emu.report.stats["frames_in"]
