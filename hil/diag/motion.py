@@ -467,19 +467,25 @@ def run_chirp(args, st, spec):
         rec = drive(bus, ref, T, args.rate, check=check)
     a = rec.arrays()
     r, y = (a["tau_ff"], a["tau"]) if torque else (a["q_d"], a["q"])
-    fr = rs.chirp_response(a["t_s"], r, y, f0, f1)
+    # analyse the band swept at full amplitude (the taper's ramps carry little input)
+    fa, fb = f0 * k ** min(ramp, T / 2), f0 * k ** max(T - ramp, T / 2)
+    try:
+        fr = rs.chirp_response(a["t_s"], r, y, fa, fb)
+    except ValueError as e:
+        raise DiagError(f"chirp analysis: {e}", EXIT_FAIL) from None
     bw = rs.bandwidth_3db(fr, min_coherence=0.5)
     rms, mx = rs.tracking_error(r, y)
     i_low = 0
     doc = {"command": "chirp", "joint": spec.joint, "motor_id": spec.motor_id,
            "mode": args.mode, "unit": "N*m" if torque else "rad", "q_start_rad": q0,
            "amplitude": A, "f0_Hz": f0, "f1_Hz": f1, "duration_s": T,
+           "analysed_band_Hz": [fa, fb],
            "kp_Nm_per_rad": kp, "kd_Nm_s_per_rad": kd, "rate_Hz": args.rate,
            "samples": int(a["t_s"].size),
            "missing_replies": int(len(rec.fresh) - sum(rec.fresh)), "overruns": rec.overruns,
            "tracking_rms": rms, "tracking_max": mx, "bandwidth_Hz": bw,
            "bandwidth_note": None if bw is not None else
-           f"the gain did not drop 3 dB below {f1:g} Hz: bandwidth > f1",
+           f"the gain did not drop 3 dB below {fb:.3g} Hz: bandwidth above the band",
            "low_frequency_gain_dB": float(fr.magnitude_dB[i_low]),
            "median_coherence": float(np.median(fr.coherence))}
     return doc, rec, fr

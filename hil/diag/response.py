@@ -147,12 +147,20 @@ def chirp_response(t_s, r, y, f0_Hz: float, f1_Hz: float,
     ru = ru - np.mean(ru)
     yu = yu - np.mean(yu)
     n = tu.size
-    if nperseg is None:  # resolve f0 with a few bins, but keep at least 2 segments' worth
-        nperseg = int(min(n, max(256, 4.0 * fs / max(f0_Hz, 1e-3))))
+    window = "hann"
+    if nperseg is None:
+        # Segments (50 % overlap) that tile the whole record (a chirp's high frequencies are
+        # at its end: Welch must not drop the tail), each long enough to resolve f0 / 2.
+        seg_min = int(math.ceil(2.0 * fs / max(f0_Hz, 1e-6)))
+        k = max(1, int(2 * n // max(seg_min, 1)) - 1)
+        nperseg = int(2 * n // (k + 1))
+        if k == 1:
+            window = "boxcar"  # one segment: the chirp tapers itself, weight it evenly
     nperseg = max(16, min(nperseg, n))
-    f, p_rr = signal.welch(ru, fs=fs, nperseg=nperseg)
-    _, p_ry = signal.csd(ru, yu, fs=fs, nperseg=nperseg)
-    _, coh = signal.coherence(ru, yu, fs=fs, nperseg=nperseg)
+    kw = dict(fs=fs, nperseg=nperseg, window=window)
+    f, p_rr = signal.welch(ru, **kw)
+    _, p_ry = signal.csd(ru, yu, **kw)
+    _, coh = signal.coherence(ru, yu, **kw)
     keep = (f >= f0_Hz) & (f <= f1_Hz) & (p_rr > 1e-12 * np.max(p_rr))
     if np.count_nonzero(keep) < 3:
         raise ValueError(f"too few frequency points in [{f0_Hz}, {f1_Hz}] Hz: record longer "

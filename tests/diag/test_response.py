@@ -113,3 +113,20 @@ def test_bad_input():
         rs.log_chirp([0.0], 10.0, 1.0, 1.0)
     with pytest.raises(ValueError):
         rs.uniform([0, 1, 1, 2], [0, 0, 0, 0])
+
+
+@pytest.mark.parametrize("T,fs", [(10.0, 500.0), (7.3, 400.0), (3.0, 500.0)])
+def test_chirp_estimate_uses_the_whole_record(T, fs):
+    """The sweep's highest frequencies are at its end: they must be estimated too."""
+    wn, zeta, f0, f1 = 2 * math.pi * 6.0, 0.7, 0.5, 30.0
+    t = np.arange(0.0, T, 1.0 / fs)
+    phase, _ = rs.log_chirp(t, f0, f1, T)
+    r = 0.05 * rs.taper(t, T, 0.3) * np.sin(phase)
+    _, y, _ = signal.lsim(second_order(wn, zeta), r, t)
+    fr = rs.chirp_response(t, r, y, f0, f1)
+    w = 2 * math.pi * fr.f_Hz
+    exact = wn * wn / (wn * wn - w * w + 2j * zeta * wn * w)
+    band = (fr.f_Hz > 2.0) & (fr.f_Hz < 25.0)
+    err_dB = 20 * np.log10(np.abs(fr.H[band]) / np.abs(exact[band]))
+    assert np.max(np.abs(err_dB)) < 1.5
+    assert rs.bandwidth_3db(fr) == pytest.approx(bw_second_order(wn, zeta), rel=0.06)
