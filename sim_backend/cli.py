@@ -43,12 +43,13 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
 def _channel_map(value, cfg) -> dict[str, str]:
     from drivers.bus import channel_map
+    from hil.config import ConfigError
 
     values = [value] if isinstance(value, str) else list(value or ())
     try:
         return channel_map(values, cfg.channels)
     except ValueError as e:
-        raise FaultSpecError(str(e)) from None
+        raise ConfigError(str(e)) from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
     def on_term(signum, frame):  # SIGTERM ends the run like SIGINT: with the report
         raise KeyboardInterrupt
 
+    # our own process: hand the GIL over within 0.5 ms (default 5 ms), so the receive threads
+    # answer promptly while the clock thread computes a period
+    sys.setswitchinterval(0.0005)
     old = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
     try:
         report = server.serve(args.duration, ready=ready)

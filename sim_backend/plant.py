@@ -272,15 +272,16 @@ class Plant:
             else:
                 self.grf_x_N = self.grf_z_N = 0.0
                 self.contact = False
-        self._tau[:] = tau
-        a = pin.aba(m, d, q, v, self._tau).tolist()
+        tau_a = self._tau
+        for i, ti in enumerate(tau):   # item writes: cheaper than tau_a[:] = tau for 3 values
+            tau_a[i] = ti
+        a = pin.aba(m, d, q, v, tau_a).tolist()
         if self._vector_space:  # q + v dt is pin.integrate for revolute/prismatic joints
             for i, ai in enumerate(a):
                 vi = vl[i] + ai * dt
-                vl[i] = vi
-                ql[i] += vi * dt
-            v[:] = vl
-            q[:] = ql
+                qi = ql[i] + vi * dt
+                vl[i] = v[i] = vi
+                ql[i] = q[i] = qi
         else:
             v += np.asarray(a) * dt
             q[:] = pin.integrate(m, q, v * dt)

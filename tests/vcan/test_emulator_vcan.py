@@ -138,7 +138,8 @@ def test_odrive_rtr_from_cansend(vcan_channel, spawn, python, dump):
     d = dump(["029"])
     # node 1, Get_Encoder_Estimates (0x09): id 0x029, remote frame; f32 0.0 rev, f32 0.0 rev/s
     send(vcan_channel, "029#R")
-    assert d.frames(1) == ["029#0000000000000000"]
+    request, reply = d.frames(2)                     # candump shows the request frame too
+    assert request == "029#R" and reply == "029#0000000000000000"
 
 
 def test_motorbus_on_socketcan_against_the_emulator_process(vcan_channel, spawn, python):
