@@ -161,6 +161,7 @@ class Stiff(_Table):
 
 class Kalman(_Table):
     driver_lag_s: NonNegFloat = 0.0004
+    implementation: Literal["scalar", "filterpy"] = "scalar"
     tau_process_noise_Nm: PositiveFloat = 3.0
     tau_measurement_noise_Nm: PositiveFloat = 6.0
 

@@ -96,7 +96,17 @@ def joint_torque(J: np.ndarray, F: np.ndarray, g: np.ndarray | float = 0.0) -> n
 
 def force_from_torque(J: np.ndarray, tau: np.ndarray, g: np.ndarray | float = 0.0) -> np.ndarray:
     """The ground reaction that joint torques tau produce: F = -J^-T (tau - g) (the inverse)."""
-    return -np.linalg.solve(J.T, tau - g)
+    return -solve2(J.T, tau - g)
+
+
+def solve2(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x = A^-1 b for a 2x2 A, in closed form (np.linalg.solve costs 10x more at this size)."""
+    (a, b_), (c, d) = A.tolist()
+    det = a * d - b_ * c
+    if det == 0.0:
+        raise np.linalg.LinAlgError("singular 2x2 matrix (the leg is straight: J has no inverse)")
+    x0, x1 = float(b[0]), float(b[1])
+    return np.array([(d * x0 - b_ * x1) / det, (a * x1 - c * x0) / det])
 
 
 def force_loop(tau_d: np.ndarray, tau_hat: np.ndarray, k_pr: float) -> np.ndarray:

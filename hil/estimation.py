@@ -1,7 +1,7 @@
 """Kalman estimate tau_hat of the actual joint torque (robot side, joint side units).
 
 The drivers report a torque computed from motor current: noisy, biased, quantised. The motion
-model: each driver applies its MIT law on the command it last received,
+model: each driver applies its MIT law on the command in force,
 
     tau_model = kp (p_des - q_a) + kd (v_des - qdot_a) + t_ff           (from the reply's q, qdot)
 
@@ -9,10 +9,16 @@ through its current loop, a first-order lag with time constant T_lag:
 
     tau[k+1] = a tau[k] + (1 - a) tau_model[k],   a = exp(-dt / T_lag)
 
-and the measurement is z = tau_meas. State x = tau per joint (filterpy KalmanFilter, all joints
-in one filter). Process noise covers what the model does not know (saturation, friction,
-the driver's 40 kHz loop between our samples); measurement noise is the reading's scatter.
-A cycle without a reply from a joint skips that joint's update (prediction only).
+and the measurement is z = tau_meas. State x = tau per joint. Process noise covers what the
+model does not know (saturation, friction, the driver's 40 kHz loop between our samples);
+measurement noise is the reading's scatter. A cycle without a reply from a joint skips that
+joint's update (prediction only).
+
+Two implementations of the same filter:
+  "filterpy"  filterpy.kalman.KalmanFilter over all joints (dim_x = dim_z = dim_u = n)
+  "scalar"    the same equations per joint in plain floats: F, B, H, Q, R are diagonal, so the
+              joint filters are independent and the matrix filter reduces to them exactly
+              (tests check both agree to 1e-9); about 10x cheaper per cycle, the default.
 """
 
 from __future__ import annotations
@@ -20,48 +26,87 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 
 class TorqueKalman:
     def __init__(self, n_joints: int, dt_s: float, lag_s: float, process_noise_Nm: float,
-                 measurement_noise_Nm: float):
+                 measurement_noise_Nm: float, implementation: str = "scalar"):
+        if implementation not in ("scalar", "filterpy"):
+            raise ValueError(f"Kalman implementation must be 'scalar' or 'filterpy', got {implementation!r}")
         self.n = n_joints
-        a = math.exp(-dt_s / lag_s) if lag_s > 0 else 0.0
-        kf = KalmanFilter(dim_x=n_joints, dim_z=n_joints, dim_u=n_joints)
-        kf.F = np.eye(n_joints) * a
-        kf.B = np.eye(n_joints) * (1.0 - a)
-        kf.H = np.eye(n_joints)
-        kf.Q = np.eye(n_joints) * process_noise_Nm ** 2
-        kf.R = np.eye(n_joints) * measurement_noise_Nm ** 2
-        kf.P = np.eye(n_joints) * 1e4
-        self.kf = kf
-        self._R = kf.R.copy()
+        self.implementation = implementation
+        self.a = math.exp(-dt_s / lag_s) if lag_s > 0 else 0.0
+        self.q = process_noise_Nm ** 2
+        self.r = measurement_noise_Nm ** 2
+        self.x = [0.0] * n_joints
+        self.P = [1e4] * n_joints
+        self._kf = None
+        if implementation == "filterpy":
+            from filterpy.kalman import KalmanFilter
 
-    def reset(self, tau0: np.ndarray) -> None:
-        self.kf.x = np.asarray(tau0, dtype=float).reshape(self.n, 1).copy()
-        self.kf.P = np.eye(self.n) * self._R[0, 0]
+            kf = KalmanFilter(dim_x=n_joints, dim_z=n_joints, dim_u=n_joints)
+            kf.F = np.eye(n_joints) * self.a
+            kf.B = np.eye(n_joints) * (1.0 - self.a)
+            kf.H = np.eye(n_joints)
+            kf.Q = np.eye(n_joints) * self.q
+            kf.R = np.eye(n_joints) * self.r
+            kf.P = np.eye(n_joints) * 1e4
+            self._kf = kf
+
+    def reset(self, tau0) -> None:
+        self.x = [float(v) for v in tau0]
+        self.P = [self.r] * self.n
+        if self._kf is not None:
+            self._kf.x = np.asarray(tau0, dtype=float).reshape(self.n, 1).copy()
+            self._kf.P = np.eye(self.n) * self.r
 
     @property
     def tau_hat(self) -> np.ndarray:
-        return self.kf.x.ravel()
+        if self._kf is not None:
+            return self._kf.x.ravel().copy()
+        return np.array(self.x)
 
-    def step(self, tau_model: np.ndarray, tau_meas: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+    def step(self, tau_model, tau_meas, fresh) -> np.ndarray:
         """Predict with the driver law's torque, update with the readings that arrived."""
-        self.kf.predict(u=np.asarray(tau_model, dtype=float).reshape(self.n, 1))
+        if self._kf is not None:
+            return self._step_filterpy(tau_model, tau_meas, fresh)
+        a, b, q, r = self.a, 1.0 - self.a, self.q, self.r
+        x, P = self.x, self.P
+        for i in range(self.n):
+            xi = a * x[i] + b * tau_model[i]          # predict
+            Pi = a * a * P[i] + q
+            if fresh[i]:                              # update
+                k = Pi / (Pi + r)
+                xi += k * (tau_meas[i] - xi)
+                # Joseph form, as filterpy: (1 - k)^2 P + k^2 R
+                Pi = (1.0 - k) * (1.0 - k) * Pi + k * k * r
+            x[i] = xi
+            P[i] = Pi
+        return np.array(x)
+
+    def _step_filterpy(self, tau_model, tau_meas, fresh) -> np.ndarray:
+        kf = self._kf
+        kf.predict(u=np.asarray(tau_model, dtype=float).reshape(self.n, 1))
+        fresh = np.asarray(fresh, dtype=bool)
         if np.all(fresh):
-            self.kf.update(np.asarray(tau_meas, dtype=float).reshape(self.n, 1))
+            kf.update(np.asarray(tau_meas, dtype=float).reshape(self.n, 1))
         elif np.any(fresh):
-            # A missing reading: infinite noise on that joint turns its update off.
-            R = self._R.copy()
+            # A missing reading: a huge variance on that joint turns its update off.
+            R = kf.R.copy()
             for i, ok in enumerate(fresh):
                 if not ok:
                     R[i, i] = 1e12
-            z = np.where(fresh, tau_meas, self.tau_hat).reshape(self.n, 1)
-            self.kf.update(z, R=R)
-        return self.tau_hat
+            z = np.where(fresh, tau_meas, kf.x.ravel()).reshape(self.n, 1)
+            kf.update(z, R=R)
+        return kf.x.ravel().copy()
 
 
 def driver_law_torque(q_d, qdot_d, tau_ff, kp, kd, q_a, qdot_a) -> np.ndarray:
     """The MIT driver law on the last command, evaluated at the measured state."""
     return kp * (q_d - q_a) + kd * (qdot_d - qdot_a) + tau_ff
+
+
+def kalman_from_config(cfg, dt_s: float) -> TorqueKalman:
+    k = cfg.kalman
+    return TorqueKalman(len(cfg.joints), dt_s, k.driver_lag_s, k.tau_process_noise_Nm,
+                        k.tau_measurement_noise_Nm, k.implementation)

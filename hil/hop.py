@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil.config import G
-from hil.control import Gains, LegCommand, LegData, LegReference, compliant_step, force_from_torque, stiff_step
+from hil.control import (Gains, LegCommand, LegData, LegReference, compliant_step, force_from_torque, solve2,
+                         stiff_step)
 from hil.hop_plan import Durations, HopParams, choose_durations, plan_landing, plan_takeoff
 from hil.model import LegModel
 from hil.planning import Knot, Trajectory, min_jerk
@@ -118,7 +119,7 @@ class HopController:
         ref, z_ref = self._reference(t, data, F_hat, z_hat, zdot_hat)
         z_hat, zdot_hat = self._estimate_body(t, data, F_hat[1])  # the phase may have changed
         q_d = self.model.inverse_kinematics(ref.P_d)
-        qdot_d = np.linalg.solve(self.model.foot_jacobian(q_d), ref.V_d)
+        qdot_d = solve2(self.model.foot_jacobian(q_d), ref.V_d)
         if self.mode == "compliant":
             gains = self.gains if ref.stance else self.flight_gains
             cmd = compliant_step(data, ref, q_d, qdot_d, gains, self.m)

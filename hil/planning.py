@@ -207,29 +207,39 @@ class Trajectory:
 
     def state(self, t: float) -> tuple[float, float, float, float]:
         """(z, zdot, zddot, zdddot) at one time t, plain floats (the control loop's call)."""
-        edges_t = self.t0
+        polys = self._polys
+        t_start = self.t0
+        last = len(self.durations) - 1
         for i, T in enumerate(self.durations):
-            if t < edges_t + T or i == len(self.durations) - 1:
+            if t < t_start + T or i == last:
                 break
-            edges_t += T
-        s = min(max((t - edges_t) / T, 0.0), 1.0)
-        c = self.coeffs[i]
-        z = v = a = j3 = 0.0
-        sp = 1.0  # s^(j) accumulated
-        powers = [1.0]
-        for _ in range(self.order):
-            sp *= s
-            powers.append(sp)
-        for j in range(self.order + 1):
-            cj = c[j]
-            z += cj * powers[j]
-            if j >= 1:
-                v += cj * j * powers[j - 1]
-            if j >= 2:
-                a += cj * j * (j - 1) * powers[j - 2]
-            if j >= 3:
-                j3 += cj * j * (j - 1) * (j - 2) * powers[j - 3]
-        return z, v / T, a / T ** 2, j3 / T ** 3
+            t_start += T
+        s = (t - t_start) / T
+        s = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
+        out = []
+        for r, c in enumerate(polys[i]):   # Horner on each derivative's coefficients
+            acc = 0.0
+            for cj in c:
+                acc = acc * s + cj
+            out.append(acc / T ** r)
+        return out[0], out[1], out[2], out[3]
+
+    @property
+    def _polys(self) -> list:
+        """Per segment, the coefficients in s of z and its first three derivatives, highest
+        power first (built once)."""
+        cache = self.__dict__.get("_poly_cache")
+        if cache is None:
+            n = self.order
+            cache = []
+            for c in self.coeffs.tolist():
+                derivs = []
+                for r in range(4):
+                    d = [c[j] * math.perm(j, r) for j in range(r, n + 1)]
+                    derivs.append(d[::-1] or [0.0])
+                cache.append(derivs)
+            object.__setattr__(self, "_poly_cache", cache)
+        return cache
 
     def segment(self, i: int) -> "Trajectory":
         """Segment i alone (same coefficients), starting at its own start time."""

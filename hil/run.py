@@ -24,7 +24,7 @@ from drivers.motor import JointCommand
 from drivers.safety import SafetyConfig
 from hil.config import G, Config
 from hil.control import LegData
-from hil.estimation import TorqueKalman, driver_law_torque
+from hil.estimation import driver_law_torque, kalman_from_config
 from hil.hop import HopController, HopFault, controller_from_config
 from hil.loop import Clock, gc_paused, realtime_setup
 from hil.model import load_model
@@ -58,8 +58,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     ctrl = controller_from_config(cfg, model, mode=mode, hops=hops)
     period = 1.0 / cfg.control.rate_Hz
     n = len(cfg.joints)
-    kal = cfg.kalman
-    kf = TorqueKalman(n, period, kal.driver_lag_s, kal.tau_process_noise_Nm, kal.tau_measurement_noise_Nm)
+    kf = kalman_from_config(cfg, period)
     specs = cfg.motor_specs(channel_map)
     safety = SafetyConfig(watchdog_cycles=cfg.control.watchdog_cycles)
     timeout = LOCKSTEP_REPLY_TIMEOUT_S if lockstep else cfg.control.reply_timeout_s

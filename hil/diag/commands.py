@@ -259,7 +259,7 @@ def run_status(args) -> int:
     st = _setup(args)
     specs = st.select(args.ids)
     with open_bus(st, specs, args.timeout) as bus:
-        answered = read_status(bus, specs)
+        answered = read_status(bus, specs, heartbeat_s=0.3)  # ODrive: 100 ms heartbeats
         rows = state_rows(bus, specs, answered)
     if not any(answered):
         raise DiagError(silent_message(specs), EXIT_FAIL)

@@ -53,8 +53,9 @@ def table_text(rows, extra_headers=(), extra=None) -> str:
     return format_table(HEADERS + tuple(extra_headers), lines)
 
 
-def read_status(bus, specs, attempts: int = 3):
-    """Query until every motor has answered once (at most ``attempts`` exchanges)."""
+def read_status(bus, specs, attempts: int = 3, heartbeat_s: float = 0.0):
+    """Query until every motor has answered once (at most ``attempts`` exchanges); then, for
+    up to ``heartbeat_s``, until every ODrive that answered has sent a heartbeat (its mode)."""
     answered = [False] * len(specs)
     for _ in range(attempts):
         states = bus.query()
@@ -62,6 +63,13 @@ def read_status(bus, specs, attempts: int = 3):
             answered[i] = answered[i] or js.fresh
         if all(answered):
             break
+    wait = [i for i, s in enumerate(specs) if s.protocol == "odrive" and answered[i]]
+    end = time.monotonic() + heartbeat_s
+    while wait and time.monotonic() < end:
+        wait = [i for i in wait if motor_mode(bus, i) == "?"]
+        if wait:
+            time.sleep(0.02)
+            bus.query()
     return answered
 
 

@@ -101,3 +101,19 @@ def test_kalman_skips_missing_readings():
     est = kf.step(np.array([10.0, 10.0]), np.array([1000.0, 10.0]), np.array([False, True]))
     assert abs(est[0] - 10.0) < 1.0   # the missing (absurd) reading did not pull joint 0
     assert driver_law_torque(1.0, 0.0, 5.0, 100.0, 2.0, 0.9, 1.0) == pytest.approx(100 * 0.1 - 2.0 + 5.0)
+
+
+def test_scalar_kalman_equals_filterpy():
+    rng = np.random.default_rng(11)
+    a = TorqueKalman(2, 1e-3, 4e-4, 3.0, 6.0, implementation="scalar")
+    b = TorqueKalman(2, 1e-3, 4e-4, 3.0, 6.0, implementation="filterpy")
+    a.reset(np.array([1.0, -300.0]))
+    b.reset(np.array([1.0, -300.0]))
+    for k in range(500):
+        u = rng.normal([0.0, -300.0], 50.0)
+        z = u + rng.normal(0.0, 6.0, 2)
+        fresh = np.ones(2, bool)
+        assert a.step(u, z, fresh) == pytest.approx(b.step(u, z, fresh), abs=1e-9)
+    # a missing reading: filterpy's huge-R update and the scalar skip agree closely
+    fresh = np.array([True, False])
+    assert a.step(u, z, fresh) == pytest.approx(b.step(u, z, fresh), abs=1e-6)

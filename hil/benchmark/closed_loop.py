@@ -1,0 +1,143 @@
+"""Closed-loop cases: the controller and the emulator as two processes on a CAN bus.
+
+Transports, best first:
+  vcan        SocketCAN vcan0..vcan3 (a kernel with CAN; inside user-mode Linux the guest has
+              one CPU, so controller and emulator share it: a pessimistic figure)
+  udp-netns   python-can's udp_multicast bus inside a network namespace of our own that has
+              nothing but loopback (multicast routed to lo): real separate processes on both
+              CPUs, kernel sockets, no traffic can leave the machine. Needs root (ip netns).
+The emulator runs in real-time mode (`hil emulate` without --lockstep): its physics follows the
+wall clock and it answers every frame at once, as a driver would.
+
+Bus load is computed from the frames the case sent and received, against 1 Mbit/s classic CAN:
+an 8-byte standard frame is 111 bits unstuffed, 135 with worst-case stuffing (DESIGN.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+BITS = {8: (111, 135), 6: (95, 115)}   # (nominal, worst-case stuffed) bits of a standard frame
+BITRATE = 1_000_000
+
+
+def case_config(base: Path, rate_Hz: float, out_dir: Path) -> Path:
+    """A copy of a config with another control rate (and a reply timeout that fits it)."""
+    import tomli_w
+
+    raw = tomllib.loads(Path(base).read_text())
+    here = Path(base).resolve().parent
+    raw["robot"]["urdf"] = str(here / raw["robot"]["urdf"])
+    raw["robot"]["actuators"] = str(here / raw["robot"].get("actuators", "actuators.toml"))
+    ctl = raw.setdefault("control", {})
+    ctl["rate_Hz"] = float(rate_Hz)
+    ctl["reply_timeout_s"] = min(ctl.get("reply_timeout_s", 0.0008), 0.8 / rate_Hz)
+    path = out_dir / f"{Path(base).stem}_{int(rate_Hz)}Hz.toml"
+    path.write_text(tomli_w.dumps(raw))
+    return path
+
+
+@contextlib.contextmanager
+def transport(kind: str, n_buses: int):
+    """Yields (command prefix, interface, [channel per bus]) and cleans up after."""
+    if kind == "udp-netns":
+        ns = f"hilbench{os.getpid()}"
+        ip = shutil.which("ip")
+        if ip is None or os.geteuid() != 0:
+            raise RuntimeError("udp-netns needs root and iproute2 (ip netns)")
+        subprocess.run([ip, "netns", "add", ns], check=True)
+        try:
+            for cmd in (["link", "set", "lo", "up"], ["link", "set", "lo", "multicast", "on"],
+                        ["route", "add", "224.0.0.0/4", "dev", "lo"]):
+                subprocess.run([ip, "netns", "exec", ns, ip, *cmd], check=True)
+            yield [ip, "netns", "exec", ns], "udp_multicast", [f"239.74.163.{i + 1}" for i in range(n_buses)]
+        finally:
+            subprocess.run([ip, "netns", "del", ns], check=False)
+    elif kind == "vcan":
+        chans = [f"vcan{i}" for i in range(n_buses)]
+        made = []
+        for ch in chans:
+            if not Path(f"/sys/class/net/{ch}").exists():
+                subprocess.run(["ip", "link", "add", "dev", ch, "type", "vcan"], check=True)
+                made.append(ch)
+            subprocess.run(["ip", "link", "set", "up", ch], check=True)
+        try:
+            yield [], "socketcan", chans
+        finally:
+            for ch in made:
+                subprocess.run(["ip", "link", "del", ch], check=False)
+    else:
+        raise ValueError(f"unknown transport {kind!r} (vcan, udp-netns)")
+
+
+def available_transport() -> str | None:
+    if Path("/sys/class/net/vcan0").exists():
+        return "vcan"
+    if os.geteuid() == 0 and shutil.which("ip"):
+        return "udp-netns"
+    return None
+
+
+def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode: str,
+             kind: str, workdir: Path) -> dict:
+    from hil.config import load_config
+
+    cfg_path = case_config(base_cfg, rate_Hz, workdir)
+    cfg = load_config(cfg_path)
+    buses = list(cfg.channels)
+    with transport(kind, len(buses)) as (prefix, interface, chans):
+        cmap = [f"{b}={c}" for b, c in zip(buses, chans)]
+        cargs = [a for m in cmap for a in ("-c", m)]
+        emu_cmd = prefix + [sys.executable, "-m", "sim_backend", "-i", interface, *cargs, "--config",
+                            str(cfg_path), "--json", "--duration", str(duration_s + 30)]
+        emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            ready = emu.stdout.readline()
+            if '"ready"' not in ready:
+                raise RuntimeError(f"emulator did not start: {ready or emu.stderr.read()[-500:]}")
+            ctl_cmd = prefix + [sys.executable, "-m", "hil.benchmark.loop", "--config", str(cfg_path),
+                                "--duration", str(duration_s), "--mode", mode, "-i", interface, *cargs]
+            ctl = subprocess.run(ctl_cmd, capture_output=True, text=True, timeout=duration_s * 3 + 120)
+            if ctl.returncode != 0 or not ctl.stdout.strip():
+                raise RuntimeError(f"controller failed: {ctl.stderr.strip()[-800:]}")
+            res = json.loads(ctl.stdout.strip().splitlines()[-1])
+        finally:
+            emu.terminate()
+            try:
+                out, _ = emu.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                emu.kill()
+                out, _ = emu.communicate()
+    end = next((json.loads(l) for l in out.splitlines() if '"end"' in l), {})
+    period_us = 1e6 / rate_Hz
+    late = res.pop("late_list") or []
+    per_bus = max(sum(1 for j in cfg.joints if j.channel == b) for b in buses)
+    dlc_reply = max(cfg.actuator(j).reply_dlc for j in cfg.joints)
+    nominal = rate_Hz * per_bus * (BITS[8][0] + BITS[dlc_reply][0]) / BITRATE
+    worst = rate_Hz * per_bus * (BITS[8][1] + BITS[dlc_reply][1]) / BITRATE
+    return {
+        "case": name, "transport": kind, "motors": len(cfg.joints), "buses": len(buses),
+        "target_hz": rate_Hz, "duration_s": duration_s,
+        "rate_hz": res["cycles"] / duration_s if res["cycles"] else 0.0,
+        "jitter_p50_us": res["lateness_us"]["p50"], "jitter_p99_us": res["lateness_us"]["p99"],
+        "jitter_max_us": res["lateness_us"]["max"],
+        "overruns": sum(1 for x in late if x > 2 * period_us),
+        "missed_slots": res["overruns_1p"],
+        "cycles": res["cycles"],
+        "host_compute_us": res["compute_us"]["p50"], "host_compute_p99_us": res["compute_us"]["p99"],
+        "bus_exchange_us": res["bus_us"]["p50"], "bus_exchange_p99_us": res["bus_us"]["p99"],
+        "bus_load": nominal, "bus_load_worst": worst,
+        "missing_replies": res["missing"], "late_replies": res["late"],
+        "emulator_real_time_factor": end.get("real_time_factor"),
+        "emulator_overruns": end.get("overruns"),
+        "error": res["error"],
+    }
