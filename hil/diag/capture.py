@@ -61,8 +61,9 @@ def record(st, channels, path: str, duration_s: float | None, on_start=None) -> 
             interrupted = True
     finally:
         if notifier is not None:
-            notifier.stop()
-        writer.stop()
+            notifier.stop()   # stops its listeners too: the writer flushes and closes
+        else:
+            writer.stop()
         for b in buses:
             b.shutdown()
     return {"command": "record", "file": str(path), "channels": list(channels),
