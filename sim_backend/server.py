@@ -70,11 +70,16 @@ class EmulatorStats:
 
 
 class Emulator:
-    """Plant + devices + faults + truth log, answering frames (see the module doc)."""
+    """Plant + devices + faults + truth log, answering frames (see the module doc).
+
+    ``specs`` overrides ``cfg.motor_specs(channel_map)`` (same joints, same order), e.g. for a
+    reply layout the config does not carry.
+    """
 
     def __init__(self, cfg: Config, *, channel_map: dict[str, str] | None = None,
                  lockstep: bool = True, faults: Iterable[Fault | str] = (),
-                 truth_log: str | Path | Any | None = None, plant: Plant | None = None) -> None:
+                 truth_log: str | Path | Any | None = None, plant: Plant | None = None,
+                 specs: Sequence[Any] | None = None) -> None:
         self.cfg = cfg
         em = cfg.emulator
         self.lockstep = lockstep
@@ -82,7 +87,10 @@ class Emulator:
         self.period_s = 1.0 / cfg.control.rate_Hz
         self.substeps = max(1, math.ceil(self.period_s / em.physics_dt_s - 1e-9))
         self.dt_s = self.period_s / self.substeps      # <= physics_dt_s
-        self.specs = cfg.motor_specs(channel_map)
+        self.specs = list(specs) if specs is not None else cfg.motor_specs(channel_map)
+        if [s.joint for s in self.specs] != list(cfg.joint_names):
+            raise ValueError(f"specs must be the joint map's joints in order {list(cfg.joint_names)}, "
+                             f"got {[s.joint for s in self.specs]}")
         self.devices: list[Device] = [
             make_device(s, cfg.actuator(j), em, i, self.dt_s)
             for i, (s, j) in enumerate(zip(self.specs, cfg.joints))]
@@ -336,6 +344,7 @@ class RunReport:
     max_lag_s: float
     send_errors: int
     ignored_frames: int          # extended, error or FD frames: not for these drivers
+    recv_errors: int = 0
     stats: dict = field(default_factory=dict)
     end_reason: str = ""
 
@@ -346,7 +355,8 @@ class RunReport:
                 f"(max lag {self.max_lag_s * 1e3:.2f} ms); frames in {s.get('frames_in', 0)}, "
                 f"replies {s.get('replies_out', 0)}, dropped {s.get('dropped', 0)}, "
                 f"delayed {s.get('delayed', 0)}, unknown id {s.get('unknown_id', 0)}, "
-                f"malformed {s.get('malformed', 0)}, send errors {self.send_errors}; "
+                f"malformed {s.get('malformed', 0)}, send errors {self.send_errors}, "
+                f"receive errors {self.recv_errors}; "
                 f"ended: {self.end_reason}")
 
 
@@ -369,6 +379,8 @@ class BusServer:
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.send_errors = 0
+        self.recv_errors = 0
+        self.last_recv_error: str | None = None
         self.ignored = 0
         self.end_reason = ""
         self._t0 = 0.0
@@ -414,7 +426,15 @@ class BusServer:
         realtime = self.realtime
         try:
             while not self.stop_event.is_set():
-                msg = bus.recv(timeout=0.05)
+                try:
+                    msg = bus.recv(timeout=0.05)
+                except (can.CanError, OSError) as e:
+                    # an interface taken down (or bus-off): a real driver just hears nothing;
+                    # keep listening, the link may come back
+                    self.recv_errors += 1
+                    self.last_recv_error = str(e)
+                    self.stop_event.wait(0.01)
+                    continue
                 if msg is None:
                     continue
                 if msg.is_error_frame or msg.is_extended_id or getattr(msg, "is_fd", False):
@@ -474,7 +494,7 @@ class BusServer:
             self.end_reason = "stopped"
         return RunReport("realtime" if self.realtime else "lockstep", emu.t_s, wall,
                          emu.t_s / wall if wall > 0 else 0.0, overruns, max_lag, self.send_errors,
-                         self.ignored, asdict(emu.stats), self.end_reason)
+                         self.ignored, self.recv_errors, asdict(emu.stats), self.end_reason)
 
     def _clock(self, duration_s: float | None) -> tuple[int, float]:
         """Real time: advance one period per wall-clock period; catch up when late."""

@@ -309,3 +309,20 @@ def test_bus_ignores_extended_and_foreign_frames(leg_cfg, channel):
         assert reply.data[0] == 1
         assert host.drain() == []
     assert emu.report.ignored_frames == 1 and emu.report.stats["unknown_id"] == 1
+
+
+def test_damiao_layout_status_nibble_and_clear_error(stand_cfgs):
+    import dataclasses
+
+    cfg = variant(stand_cfgs["dm8009"], max_current_A=3.0)   # 3 A * 0.6 * 9 = 16 N*m
+    spec = dataclasses.replace(cfg.motor_specs()[0], reply_layout="damiao")
+    emu = Emulator(cfg, lockstep=False, specs=[spec])
+    rep = reply_of(command(emu, spec), spec)
+    assert rep.error == 0x0 and rep.motor_id == 1               # disabled
+    assert reply_of(enter(emu, spec), spec).error == 0x1        # enabled
+    command(emu, spec, t=30.0)
+    for _ in range(5):
+        emu.advance()
+    assert reply_of(command(emu, spec), spec).error == 0xA      # over-current
+    rep = reply_of(emu.handle(spec.motor_id, mit.Special.CLEAR_ERROR.frame), spec)
+    assert rep.error == 0x1

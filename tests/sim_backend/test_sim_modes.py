@@ -132,3 +132,12 @@ def test_motorbus_over_a_virtual_bus(leg_cfg, channel):
             assert all(s.fresh and s.error == 0 for s in states)
             assert all(math.isfinite(s.tau_Nm) for s in states)
     assert emu.report.stats["replies_out"] == emu.report.stats["frames_in"]
+
+
+def test_real_time_delayed_replies_still_arrive(leg_cfg, channel):
+    with EmulatorThread(leg_cfg, channel_map={"can0": channel}, lockstep=False,
+                        faults=["delay=0.02"]) as emu, Host(channel) as host:
+        host.send(2, mit.Special.ENTER_MOTOR_MODE.frame)
+        (r,) = host.replies(1)
+        assert r.data[0] == 2
+    assert emu.report.stats["delayed"] == 1 and emu.report.stats["replies_out"] == 1

@@ -171,3 +171,14 @@ def test_real_time_run_reports_its_real_time_factor(vcan_channel, spawn, python)
     child.stop()
     assert child.proc.returncode == 0
     assert any("real-time factor" in ln and "duration 0.5 s" in ln for ln in child.lines), child.lines
+
+
+def test_emulator_survives_its_link_going_down(vcan_channel, spawn, python, tmp_path, dump, vcan_link):
+    child = emulator(spawn, python, vcan_channel, "--lockstep", "--config", str(quiet_stand(tmp_path)))
+    vcan_link.down()
+    time.sleep(0.3)
+    vcan_link.up()
+    d = dump(["000"])
+    send(vcan_channel, "001#FFFFFFFFFFFFFFFE")
+    assert d.frames(1) == ["000#0180008008001900"]
+    assert child.proc.poll() is None
