@@ -1,0 +1,18 @@
+"""The emulated leg: Pinocchio dynamics, ground contact, motor models and virtual motor drivers
+that answer on a CAN bus exactly as the real drivers would (DESIGN.md, "The one rule of HIL").
+
+Modules::
+
+    plant    Plant(cfg, hold=True): the leg (or stand) dynamics; step(tau_joint, dt_s)
+    motor    MitDevice / ODriveDevice: firmware + motor model per joint (motor side)
+    server   Emulator (frames in -> frames out; advance() = one control period),
+             BusServer (python-can buses), EmulatorThread (in-process, for controller tests),
+             SimBus (python-can BusABC for MotorBus(bus_factory=...)), Offline (no bus)
+    faults   parse_fault / Faults: --fault drop=, delay=, silent@, error=, stuck@, exit@
+    truth    TruthLog: the CSV of what really happened (evaluation only)
+    cli      `hil emulate` (also `python -m sim_backend`)
+
+Uses the drivers' codecs (drivers.protocols.mit / .odrive, server side) and the joint map
+(drivers.motor.JointMap); reads the robot from hil.config / hil.model. Never imports the
+planner or the controllers.
+"""
