@@ -7,30 +7,130 @@ The same code runs a real leg (socketcan can0) or the emulator (vcan0, or python
 virtual bus in-process); it knows only what the reply frames say. Every way out (the hop's
 end, a fault, an exception, Ctrl-C, SIGTERM, a lost bus) leaves through the MotorBus context,
 which sends damping then disable to every motor; the telemetry records why the run ended.
+
+Faults, and what detects them (the fault matrix, hil.faults, measures each one on the bus):
+
+  drivers (MotorBus.cycle)  no reply for watchdog_cycles cycles (WatchdogFault), a motor error
+                            code (MotorErrorFault), a measured q outside the soft limits
+                            (SoftLimitFault), CAN error frames / bus-off / failed send or receive
+                            (BusFault), a command outside the joint limits (LimitFault: the hop
+                            runs the bus with strict limits, see below), NaN / inf (EncodeError)
+  this loop (LinkMonitor)   replies that arrive but too late to be fresh for watchdog_cycles
+                            cycles in a row (a late reply resets the drivers' watchdog), and a
+                            reply loss above MAX_LOSS_FRACTION over the last LOSS_WINDOW_CYCLES
+                            cycles (LinkFault). Below that, lost replies are ridden through: the
+                            joint keeps its last reading for that cycle, the Kalman filter
+                            predicts tau_hat without a measurement, and the loss is counted
+                            (telemetry `missing`, summary `replies_lost`).
+  the controller            no lift-off (HopFault); any exception
+  the process               SIGINT (KeyboardInterrupt), SIGTERM (drivers.safety.Terminated)
+
+Strict limits: the hop's plan and gains keep every command inside the joint limits with margin
+(the push peaks at about 700 of 850 N*m at the knee), so a command outside them means the
+controller is wrong: the bus refuses it before any frame of the cycle goes out (LimitFault)
+instead of clamping it. `strict_limits=False` restores the drivers' clamping (counted).
+
+The fault is written to the telemetry (an event row with the cycle in which it was detected and
+its reason, flushed) before the safe stop starts, so a log is complete up to the fault even if
+the stop itself is cut short.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from drivers.bus import MotorBus
-from drivers.errors import SafetyFault
+from drivers.errors import WatchdogFault
 from drivers.motor import JointCommand
 from drivers.safety import SafetyConfig
 from hil.config import G, Config
-from hil.control import LegData
+from hil.control import LegCommand, LegData
 from hil.estimation import driver_law_torque, kalman_from_config
-from hil.hop import HopController, HopFault, controller_from_config
+from hil.hop import HopController, controller_from_config
 from hil.loop import Clock, gc_paused, realtime_setup
 from hil.model import load_model
 from hil.telemetry import TelemetryWriter
 
 LOCKSTEP_REPLY_TIMEOUT_S = 2.0   # lockstep: wait for the emulator, however loaded the machine
+LOSS_WINDOW_CYCLES = 200         # reply loss is judged over this many cycles (0.2 s at 1 kHz) ...
+MAX_LOSS_FRACTION = 0.10         # ... and stops the hop above this share of the replies: 5 % loss
+                                 # is ridden through (4.6 standard deviations below the limit over
+                                 # 400 replies), 20 % stops it after about 100 cycles
+
+# fault_hook(cycle, t_s, cmd) -> cmd: see run_hop
+FaultHook = Callable[[int, float, LegCommand], LegCommand]
+
+
+class LinkFault(WatchdogFault):
+    """Replies arrive, but not well enough to control with: none fresh (within its own cycle)
+    for watchdog_cycles cycles in a row, or too many lost over the loss window."""
+
+    kind = "link"
+
+
+class LinkMonitor:
+    """Reply quality per cycle, on top of the drivers' watchdog (robot side).
+
+    `update(fresh)` once per exchanged cycle with each joint's fresh flag; raises LinkFault when
+    a joint has had no fresh reply for `stale_cycles` cycles in a row (the drivers' watchdog
+    counts only cycles with no reply at all, and a late reply resets it), or when more than
+    `max_fraction` of the replies of the last `window` cycles were lost."""
+
+    def __init__(self, joints, stale_cycles: int, window: int = LOSS_WINDOW_CYCLES,
+                 max_fraction: float = MAX_LOSS_FRACTION):
+        self.joints = list(joints)
+        n = len(self.joints)
+        self.stale_cycles = int(stale_cycles)
+        self.window = int(window)
+        self.max_fraction = float(max_fraction)
+        self.limit = max_fraction * window * n        # lost replies tolerated in one window
+        self.stale = [0] * n
+        self._ring = [0] * self.window
+        self._i = 0
+        self.in_window = 0
+        self.peak_in_window = 0
+        self.lost = 0
+        self.cycles = 0
+
+    def update(self, fresh) -> None:
+        lost = 0
+        stale = self.stale
+        for i, f in enumerate(fresh):
+            if f:
+                stale[i] = 0
+            else:
+                lost += 1
+                stale[i] += 1
+        self.cycles += 1
+        self.lost += lost
+        ring, i = self._ring, self._i
+        self.in_window += lost - ring[i]
+        ring[i] = lost
+        self._i = (i + 1) % self.window
+        if self.in_window > self.peak_in_window:
+            self.peak_in_window = self.in_window
+        if lost:
+            for j, s in enumerate(stale):
+                if s >= self.stale_cycles:
+                    raise LinkFault(f"no fresh reply for {s} cycles (replies late or lost)",
+                                    self.joints[j])
+            if self.in_window > self.limit:
+                n = self.window * len(self.joints)
+                raise LinkFault(f"{self.in_window} of the last {n} replies lost "
+                                f"({self.in_window / n:.0%}, limit {self.max_fraction:.0%} over "
+                                f"{self.window} cycles)")
+
+    def as_dict(self) -> dict:
+        n = max(1, self.window * len(self.joints))
+        return {"replies_lost": self.lost, "cycles": self.cycles,
+                "loss_fraction": self.lost / max(1, self.cycles * len(self.joints)),
+                "peak_window_loss_fraction": self.peak_in_window / n,
+                "window_cycles": self.window, "max_loss_fraction": self.max_fraction}
 
 
 @dataclass
@@ -51,83 +151,123 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
             mode: str = "compliant", hops: int | None = None, log_path: str | Path | None = None,
             lockstep: bool = False, decimate: int = 1, max_cycles: int | None = None,
             realtime: bool = False, bus_kwargs: dict | None = None,
-            handle_signals: bool = True) -> RunResult:
+            handle_signals: bool = True, reply_timeout_s: float | None = None,
+            strict_limits: bool = True, link_monitor: bool = True,
+            fault_hook: FaultHook | None = None) -> RunResult:
     """Enable the motors, hop, and stop them safely. Never raises for a fault: the result
-    carries the error (and the caller decides the exit status)."""
+    carries the error (and the caller decides the exit status).
+
+    reply_timeout_s: how long a cycle waits for its replies (default: the config's
+    control.reply_timeout_s, or LOCKSTEP_REPLY_TIMEOUT_S in lockstep).
+    strict_limits: a command outside the joint limits stops the hop (see the module doc).
+    link_monitor: the LinkMonitor checks (stale replies, reply loss) on top of the drivers'.
+    fault_hook: a test seam for the fault matrix (hil.faults), None in production. Called once
+    per cycle right after the controller's step as `fault_hook(cycle, t_s, cmd)`, inside the
+    controller's part of the cycle: what it raises is an exception inside the controller, and
+    the LegCommand it returns is the command sent (e.g. one outside the limits)."""
     model = load_model(cfg)
     ctrl = controller_from_config(cfg, model, mode=mode, hops=hops)
     period = 1.0 / cfg.control.rate_Hz
     n = len(cfg.joints)
     kf = kalman_from_config(cfg, period)
     specs = cfg.motor_specs(channel_map)
-    safety = SafetyConfig(watchdog_cycles=cfg.control.watchdog_cycles)
-    timeout = LOCKSTEP_REPLY_TIMEOUT_S if lockstep else cfg.control.reply_timeout_s
+    safety = SafetyConfig(watchdog_cycles=cfg.control.watchdog_cycles, strict_limits=strict_limits)
+    if reply_timeout_s is not None:
+        if not (isinstance(reply_timeout_s, (int, float)) and 0 < reply_timeout_s < math.inf):
+            raise ValueError(f"reply_timeout_s must be a positive number of seconds, got {reply_timeout_s!r}")
+        timeout = float(reply_timeout_s)
+    else:
+        timeout = LOCKSTEP_REPLY_TIMEOUT_S if lockstep else cfg.control.reply_timeout_s
     names = [j.name for j in cfg.joints]
+    links = LinkMonitor(names, cfg.control.watchdog_cycles)
     tel = TelemetryWriter(log_path, names, decimate=decimate) if log_path else None
     clock = Clock(period, lockstep=lockstep)
     rt = realtime_setup(cpu=None) if realtime else {}
     error: BaseException | None = None
+    fault_cycle: int | None = None
+    recorded = False
     peak_tau_hat = np.zeros(n)
     t = 0.0
     phase = "init"
     bus = None
+
+    def record_fault(e: BaseException) -> None:
+        """The fault's event row, flushed before the safe stop starts."""
+        nonlocal error, fault_cycle, recorded
+        error = e
+        fault_cycle = clock.k - 1       # the cycle in which it was detected (-1: before the loop)
+        if tel is not None and not recorded:
+            tel.event(t, fault_cycle, phase, f"fault: {type(e).__name__}: {e}")
+            recorded = True
+
     try:
         bus = MotorBus(specs, interface=interface or cfg.bus.interface, bitrate=None,
                        safety=safety, reply_timeout_s=timeout, handle_signals=handle_signals,
                        **(bus_kwargs or {}))
         with bus:
-            states = bus.enable()
-            q_a = np.array([s.q_rad for s in states])
-            # The command that produced the torque a reply reports is the one in force BEFORE
-            # the command that reply answers: enable() left a zero-gain hold in force.
-            hold = (q_a.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
-            in_force, last = hold, hold
-            kf.reset(np.array([s.tau_Nm for s in states]))
-            cmds = None
-            with gc_paused():
-                while not ctrl.done:
-                    t = clock.wait()
-                    if cmds is not None:
-                        states = bus.cycle(cmds, timeout)
-                        in_force, last = last, sent
-                    clock.io_done()
-                    q_a = np.fromiter((s.q_rad for s in states), float, n)
-                    qdot_a = np.fromiter((s.qdot_rad_s for s in states), float, n)
-                    tau_meas = np.fromiter((s.tau_Nm for s in states), float, n)
-                    fresh = np.fromiter((s.fresh for s in states), bool, n)
-                    tau_model = driver_law_torque(*in_force, q_a, qdot_a)
-                    tau_hat = kf.step(tau_model, tau_meas, fresh)
-                    np.maximum(peak_tau_hat, np.abs(tau_hat), out=peak_tau_hat)
-                    J = model.foot_jacobian(q_a)
-                    P_a = model.foot_position(q_a)
-                    data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, fresh, model.gravity_torques(q_a))
-                    cmd, info = ctrl.step(t, data)
-                    if info.phase != phase:
+            try:
+                states = bus.enable()
+                # The command that produced the torque a reply reports is the one in force BEFORE
+                # the command that reply answers: enable() left a zero-gain hold in force.
+                q_a = np.array([s.q_rad for s in states])
+                hold = (q_a.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+                in_force, last = hold, hold
+                kf.reset(np.array([s.tau_Nm for s in states]))
+                cmds = None
+                with gc_paused():
+                    while not ctrl.done:
+                        t = clock.wait()
+                        if cmds is not None:
+                            states = bus.cycle(cmds, timeout)
+                            in_force, last = last, sent
+                        clock.io_done()
+                        q_a = np.fromiter((s.q_rad for s in states), float, n)
+                        qdot_a = np.fromiter((s.qdot_rad_s for s in states), float, n)
+                        tau_meas = np.fromiter((s.tau_Nm for s in states), float, n)
+                        fresh = np.fromiter((s.fresh for s in states), bool, n)
+                        if link_monitor and cmds is not None:
+                            links.update(fresh)
+                        tau_model = driver_law_torque(*in_force, q_a, qdot_a)
+                        tau_hat = kf.step(tau_model, tau_meas, fresh)
+                        np.maximum(peak_tau_hat, np.abs(tau_hat), out=peak_tau_hat)
+                        J = model.foot_jacobian(q_a)
+                        P_a = model.foot_position(q_a)
+                        data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, fresh, model.gravity_torques(q_a))
+                        cmd, info = ctrl.step(t, data)
+                        if fault_hook is not None:
+                            cmd = fault_hook(clock.k - 1, t, cmd)
+                        if info.phase != phase:
+                            if tel:
+                                tel.event(t, clock.k - 1, info.phase, f"phase {info.phase}")
+                            phase = info.phase
+                        cmds = [JointCommand(float(cmd.q_d[i]), float(cmd.qdot_d[i]), float(cmd.k_pq[i]),
+                                             float(cmd.k_dq[i]), float(cmd.tau_ff[i])) for i in range(n)]
+                        sent = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
+                        compute_us = clock.done()
                         if tel:
-                            tel.event(t, clock.k - 1, info.phase, f"phase {info.phase}")
-                        phase = info.phase
-                    cmds = [JointCommand(float(cmd.q_d[i]), float(cmd.qdot_d[i]), float(cmd.k_pq[i]),
-                                         float(cmd.k_dq[i]), float(cmd.tau_ff[i])) for i in range(n)]
-                    sent = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
-                    compute_us = clock.done()
-                    if tel:
-                        tel.row(clock.k - 1, _row(t, clock, info, cmd, data, bus, compute_us))
-                    if max_cycles is not None and clock.stats.cycles >= max_cycles:
-                        break
-            # The hop is over: stand still until the context closes (damping, disable).
-    except (SafetyFault, HopFault) as e:
-        error = e
-    except BaseException as e:  # Ctrl-C, SIGTERM, a bug: the bus context has stopped the motors
-        error = e
+                            tel.row(clock.k - 1, _row(t, clock, info, cmd, data, bus, compute_us))
+                        if max_cycles is not None and clock.stats.cycles >= max_cycles:
+                            break
+                # The hop is over: stand still until the context closes (damping, disable).
+            except BaseException as e:  # a fault, Ctrl-C, SIGTERM, a bug: log it, then the
+                record_fault(e)         # bus context stops the motors (damping, disable)
+                raise
+    except BaseException as e:  # noqa: BLE001 - the result carries it (e.g. the bus did not open)
+        if error is None:
+            record_fault(e)
     finally:
         if tel:
-            if error is not None:
-                tel.event(t, clock.k, "fault", f"fault: {type(error).__name__}: {error}")
-            else:
+            if error is not None and not recorded:
+                tel.event(t, clock.k - 1, phase, f"fault: {type(error).__name__}: {error}")
+            elif error is None:
                 tel.event(t, clock.k, "done", "done")
             tel.close()
     summary = _summary(ctrl, clock, bus, error, rt, mode)
     summary["peak_tau_hat_Nm"] = {name: float(v) for name, v in zip(names, peak_tau_hat)}
+    summary["fault_cycle"] = fault_cycle
+    summary["fault_kind"] = None if error is None else type(error).__name__
+    summary["link"] = links.as_dict()
+    summary["reply_timeout_s"] = timeout
     return RunResult(summary=summary, log_path=Path(log_path) if log_path else None, error=error)
 
 
