@@ -88,7 +88,10 @@ def available_transport() -> str | None:
 
 
 def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode: str,
-             kind: str, workdir: Path) -> dict:
+             kind: str, workdir: Path, realtime: bool = True) -> dict:
+    """One case. `realtime`: on a machine with 2+ CPUs, the emulator is pinned to CPU 0 and
+    the controller to CPU 1 with SCHED_FIFO (where the OS grants it), as one would set up a
+    real control computer; otherwise both float."""
     from hil.config import load_config
 
     cfg_path = case_config(base_cfg, rate_Hz, workdir)
@@ -97,7 +100,10 @@ def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode:
     with transport(kind, len(buses)) as (prefix, interface, chans):
         cmap = [f"{b}={c}" for b, c in zip(buses, chans)]
         cargs = [a for m in cmap for a in ("-c", m)]
-        emu_cmd = prefix + [sys.executable, "-m", "sim_backend", "-i", interface, *cargs, "--config",
+        ncpu = len(os.sched_getaffinity(0))
+        pin_emu = ["taskset", "-c", "0"] if realtime and ncpu >= 2 and shutil.which("taskset") else []
+        rt_ctl = ["--cpu", str(ncpu - 1), "--fifo"] if realtime and ncpu >= 2 else []
+        emu_cmd = prefix + pin_emu + [sys.executable, "-m", "sim_backend", "-i", interface, *cargs, "--config",
                             str(cfg_path), "--json", "--duration", str(duration_s + 30)]
         emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -105,7 +111,7 @@ def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode:
             if '"ready"' not in ready:
                 raise RuntimeError(f"emulator did not start: {ready or emu.stderr.read()[-500:]}")
             ctl_cmd = prefix + [sys.executable, "-m", "hil.benchmark.loop", "--config", str(cfg_path),
-                                "--duration", str(duration_s), "--mode", mode, "-i", interface, *cargs]
+                                "--duration", str(duration_s), "--mode", mode, "-i", interface, *cargs, *rt_ctl]
             ctl = subprocess.run(ctl_cmd, capture_output=True, text=True, timeout=duration_s * 3 + 120)
             if ctl.returncode != 0 or not ctl.stdout.strip():
                 raise RuntimeError(f"controller failed: {ctl.stderr.strip()[-800:]}")
@@ -126,6 +132,7 @@ def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode:
     worst = rate_Hz * per_bus * (BITS[8][1] + BITS[dlc_reply][1]) / BITRATE
     return {
         "case": name, "transport": kind, "motors": len(cfg.joints), "buses": len(buses),
+        "pinned_fifo": bool(realtime and len(os.sched_getaffinity(0)) >= 2),
         "target_hz": rate_Hz, "duration_s": duration_s,
         "rate_hz": res["cycles"] / duration_s if res["cycles"] else 0.0,
         "jitter_p50_us": res["lateness_us"]["p50"], "jitter_p99_us": res["lateness_us"]["p99"],

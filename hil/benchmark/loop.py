@@ -122,7 +122,15 @@ def main(argv=None) -> int:
     ap.add_argument("--mode", choices=("hop", "joints"), default="joints")
     ap.add_argument("-i", "--interface", required=True)
     ap.add_argument("-c", "--channel", action="append")
+    ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
+    ap.add_argument("--fifo", action="store_true", help="ask for SCHED_FIFO")
     args = ap.parse_args(argv)
+    if args.cpu is not None or args.fifo:
+        from hil.loop import realtime_setup
+        got = realtime_setup(cpu=args.cpu) if args.fifo else {}
+        if not args.fifo:
+            import os
+            os.sched_setaffinity(0, {args.cpu})
     cfg = load_config(args.config)
     cmap = channel_map(args.channel, cfg.channels)
     fn = hop_loop if args.mode == "hop" else joints_loop
