@@ -6,6 +6,7 @@ out) p50/p99.
                                              [-i socketcan -c vcan0]
 
 Physics step: ``Plant.step`` on the default leg (3 dof), foot in the air and in stance.
+Responder: ``Emulator.handle`` of one MIT command (decode, firmware, reply encode), no bus.
 Control period: ``Emulator.advance`` (substeps of physics_dt_s, both motor models per substep,
 thermal/timeout ticks, rig check). Offline: ``Offline.cycle`` stepped by an in-process joint PD
 controller that encodes its commands and decodes the replies with the drivers' codec, i.e. the
@@ -81,6 +82,8 @@ def period_and_offline(cfg, seconds: float) -> dict:
     frames = pd_frames(emu.specs, emu.plant.q_joint)
     for aid, data in frames:
         emu.handle(aid, data)
+    data = frames[0][1]
+    handle_us = per_call_us(lambda: emu.handle(frames[0][0], data), 20000)
     n = int(round(seconds / emu.period_s))
     t0 = time.perf_counter()
     for _ in range(n):
@@ -103,7 +106,8 @@ def period_and_offline(cfg, seconds: float) -> dict:
             q[i] = maps[i].to_joint(rep.p_rad, rep.v_rad_s, rep.t_Nm)[0]
         replies = off.cycle(pd_frames(specs, q_d))
     wall = time.perf_counter() - t0
-    return {"emulated control period, 2 motors (us)": adv * 1e6,
+    return {"responder: handle() of one MIT command, reply encoded (us)": handle_us,
+            "emulated control period, 2 motors (us)": adv * 1e6,
             "physics_dt_s": emu.dt_s, "substeps per period": emu.substeps,
             "physics only: simulated s per wall s": emu.period_s / adv,
             "offline with codec and PD controller: simulated s per wall s": n * emu.period_s / wall}
