@@ -141,3 +141,26 @@ def test_real_time_delayed_replies_still_arrive(leg_cfg, channel):
         (r,) = host.replies(1)
         assert r.data[0] == 2
     assert emu.report.stats["delayed"] == 1 and emu.report.stats["replies_out"] == 1
+
+
+def test_offline_hop_takes_off_and_lands(leg_cfg):
+    """A crude push-off (stiff extension for 0.12 s): the foot leaves the ground, the leg lands
+    on the compliant ground and settles back to standing; nothing blows up."""
+    import numpy as np
+
+    with Offline(leg_cfg) as off:
+        emu = off.emulator
+        specs, leg = emu.specs, emu.plant.leg
+        off.cycle([(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame) for s in specs])
+        q_stand = leg.inverse_kinematics(np.array([0.0, -leg_cfg.hop.h0_m]))
+        q_ext = leg.inverse_kinematics(np.array([0.0, -0.92]))
+        stand, push = stand_pd(specs, q_stand, 3000.0, 80.0), stand_pd(specs, q_ext, 6000.0, 100.0)
+        z_max, flight = 0.0, 0
+        for k in range(3000):
+            off.cycle(push if 500 <= k < 620 else stand)
+            z_max = max(z_max, emu.plant.z)
+            flight += not emu.plant.contact
+        assert z_max > leg_cfg.hop.h2_m                # it went up past the take-off height
+        assert 100 < flight < 1500                     # and came down
+        assert emu.plant.contact and abs(emu.plant.zdot) < 0.05
+        assert all(d.error == 0 for d in emu.devices)
