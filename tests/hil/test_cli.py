@@ -1,0 +1,58 @@
+"""The `hil` command line: plan, demo, plot (argv lists, as python-can's own CLI tests do)."""
+
+import csv
+import json
+
+import pytest
+
+from hil.cli import main
+
+
+def test_no_arguments_prints_help_and_fails(capsys):
+    assert main([]) != 0
+    assert "usage: hil" in capsys.readouterr().err
+
+
+def test_plan_json_reports_apex_and_torque_peaks(capsys):
+    assert main(["plan", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["apex_rise_m"] == pytest.approx(0.204, abs=5e-4)
+    peaks = out["planned_takeoff_torque_peaks"]
+    assert peaks["knee_Nm"] == pytest.approx(680, rel=0.10)
+    assert peaks["hip_pitch_Nm"] < peaks["knee_Nm"] / 10
+    names = [p["name"] for p in out["phases"]]
+    assert names == ["stand", "descent", "push", "flight", "landing", "stand"]
+    push = out["phases"][2]
+    assert push["to"] == {"z_m": 0.9, "v_m_s": 2.0, "a_m_s2": 0.0}
+    assert push["peak_abs_acc_m_s2"] == pytest.approx(6.46, abs=0.01)
+
+
+def test_plan_csv_and_plot(tmp_path, capsys):
+    csv_path, png = tmp_path / "plan.csv", tmp_path / "plan.png"
+    assert main(["plan", "--csv", str(csv_path), "--dt", "0.005", "--plot", str(png)]) == 0
+    rows = list(csv.DictReader(open(csv_path)))
+    assert list(rows[0]) == ["t", "phase", "z", "zdot", "zddot", "zdddot"]
+    assert float(rows[1]["t"]) == pytest.approx(0.005)
+    assert {r["phase"] for r in rows} == {"stand", "descent", "push", "flight", "landing"}
+    assert max(float(r["z"]) for r in rows) == pytest.approx(0.9 + 0.204, abs=2e-3)
+    assert png.stat().st_size > 10_000
+
+
+def test_demo_writes_logs_figures_and_truth_summary(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--hops", "1", "-o", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    hop = summary["emulator_truth"]["hops"][0]
+    assert hop["liftoff_speed"] == pytest.approx(2.0, abs=0.1)
+    for name in ("telemetry.csv", "truth.csv", "summary.json", "fig5_joints.png", "fig6_body.png", "fig7_foot.png"):
+        assert (out / name).stat().st_size > 0
+    # hil plot redraws the figures from the logs
+    again = tmp_path / "again"
+    assert main(["plot", str(out / "telemetry.csv"), "--truth", str(out / "truth.csv"), "-o", str(again)]) == 0
+    assert sorted(p.name for p in again.iterdir()) == ["fig5_joints.png", "fig6_body.png", "fig7_foot.png"]
+
+
+def test_hop_refuses_without_confirmation(capsys):
+    assert main(["hop", "-i", "virtual", "-c", "nobody-home"]) != 0
+    err = capsys.readouterr().err
+    assert "not confirmed" in err and "--yes" in err and len(err.strip().splitlines()) == 1
