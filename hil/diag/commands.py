@@ -269,8 +269,7 @@ def run_status(args) -> int:
         print(table_text(rows))
     silent = [s for s, a in zip(specs, answered) if not a]
     if silent:
-        raise DiagError(silent_message(silent, "reply") .replace("no reply answered",
-                                                                  "no reply from"), EXIT_FAIL)
+        raise DiagError(silent_message(silent, "no reply from"), EXIT_FAIL)
     return 0
 
 
@@ -325,8 +324,7 @@ def run_disable(args) -> int:
         print(table_text(doc["motors"]))
     if status:
         silent = [s for s, r in zip(specs, doc["motors"]) if not r["answered"]]
-        raise DiagError("disable sent, but " + silent_message(silent, "motor").replace(
-            "no motor answered", "no reply from"), EXIT_FAIL)
+        raise DiagError(silent_message(silent, "disable sent, but no reply from"), EXIT_FAIL)
     return 0
 
 
@@ -479,8 +477,7 @@ def run_latency(args) -> int:
                  "virtual or vcan)" if r["bus_load_pct"] > 100 else ""))
     silent = [s for s, p in zip(specs, per) if p["n"] == 0]
     if silent:
-        raise DiagError(silent_message(silent).replace("no motor answered", "no reply from"),
-                        EXIT_FAIL)
+        raise DiagError(silent_message(silent, "no reply from"), EXIT_FAIL)
     return 0
 
 

@@ -243,10 +243,19 @@ def describe(specs: Sequence) -> str:
     return ", ".join(f"{s.joint} ID {s.motor_id}" for s in specs)
 
 
-def silent_message(specs: Sequence, what: str = "motor") -> str:
+def silent_message(specs: Sequence, lead: str = "no motor answered on") -> str:
+    """e.g. "no motor answered on vcan0 (shaft ID 1, protocol mit)"."""
     chans = ", ".join(dict.fromkeys(s.channel for s in specs))
     protos = ", ".join(dict.fromkeys(s.protocol for s in specs))
-    return f"no {what} answered on {chans} ({describe(specs)}, protocol {protos})"
+    return f"{lead} {chans} ({describe(specs)}, protocol {protos})"
+
+
+def gains_text(spec, kp: float, kd: float) -> str:
+    text = f"kp {kp:g} N*m/rad, kd {kd:g} N*m*s/rad"
+    if spec.protocol == "odrive":
+        text += (" (ODrive: these only choose the control mode; the ODrive's own pos_gain / "
+                 "vel_gain apply)")
+    return text
 
 
 def error_words(spec, code) -> str:

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.diag.common import (EXIT_FAIL, EXIT_REFUSED, DiagError, confirm, describe, note,
-                             say, silent_message)
+from hil.diag.common import (EXIT_FAIL, EXIT_REFUSED, DiagError, confirm, describe,
+                             gains_text, note, say, silent_message)
 
 MIN_MOVE_S = 0.2
 QUINTIC_PEAK_V = 1.875  # peak velocity of a rest-to-rest quintic = 1.875 * distance / T
@@ -220,8 +220,8 @@ def run_move(args, st, spec) -> dict:
         hold = "until Ctrl-C" if args.hold is None else f"for {args.hold:g} s"
         confirm(args, f"hil move: will enable {describe([spec])} on {spec.channel} and move it "
                       f"from {q0:.4f} to {args.to:.4f} rad in {T:.2f} s (minimum jerk, peak "
-                      f"{QUINTIC_PEAK_V * abs(args.to - q0) / T:.3f} rad/s; kp {kp:g} N*m/rad, "
-                      f"kd {kd:g} N*m*s/rad), hold there {hold}, then damp and disable. "
+                      f"{QUINTIC_PEAK_V * abs(args.to - q0) / T:.3f} rad/s; "
+                      f"{gains_text(spec, kp, kd)}), hold there {hold}, then damp and disable. "
                       "Ctrl-C at any time damps and disables.")
         bus.enable([spec.joint])
         say(args, f"moving {spec.joint} to {args.to:.4f} rad ({T:.2f} s)")
@@ -359,22 +359,22 @@ def run_step(args, st, spec):
     if torque:
         check_torque(spec, args.size, "--size")
         kp, kd = 0.0, (args.kd if args.kd is not None else 0.0)
-        gains_text = f"kp 0, kd {kd:g} N*m*s/rad"
+        gtext = f"kp 0, kd {kd:g} N*m*s/rad"
     else:
         kp, kd = gains(st, spec, args.kp, args.kd)
-        gains_text = f"kp {kp:g} N*m/rad, kd {kd:g} N*m*s/rad"
+        gtext = gains_text(spec, kp, kd)
     require_confirmable(args)
     with open_bus(st, [spec], args.timeout) as bus:
         q0 = read_joint(bus, spec)
         check_target(spec, q0, "the joint's present position")
         if torque:
             what = (f"hold tau_ff = 0 for {args.pre:g} s, then step tau_ff to {args.size:g} N*m "
-                    f"({gains_text}), stopping if it travels more than {args.max_travel} rad")
+                    f"({gtext}), stopping if it travels more than {args.max_travel} rad")
             check = _torque_guard(q0, args.max_travel, spec)
         else:
             check_target(spec, q0 + args.size, "the step's target")
             what = (f"hold {q0:.4f} rad for {args.pre:g} s, then step q_d to "
-                    f"{q0 + args.size:.4f} rad ({gains_text})")
+                    f"{q0 + args.size:.4f} rad ({gtext})")
             check = tracking_guard(max(args.max_error, 1.5 * abs(args.size)), spec.joint)
         confirm(args, f"hil step: will enable {describe([spec])} on {spec.channel}, {what}, "
                       f"record {args.duration:g} s at {args.rate:g} Hz, then damp and disable. "
@@ -429,10 +429,10 @@ def run_chirp(args, st, spec):
     if torque:
         check_torque(spec, A, "--amplitude")
         kp, kd = 0.0, (args.kd if args.kd is not None else spec.damping_kd_Nm_s_per_rad)
-        gains_text = f"kp 0, kd {kd:g} N*m*s/rad"
+        gtext = f"kp 0, kd {kd:g} N*m*s/rad"
     else:
         kp, kd = gains(st, spec, args.kp, args.kd)
-        gains_text = f"kp {kp:g} N*m/rad, kd {kd:g} N*m*s/rad"
+        gtext = gains_text(spec, kp, kd)
         check_velocity(spec, 2 * math.pi * f1 * A, f"an amplitude of {A:g} rad at {f1:g} Hz")
     require_confirmable(args)
     with open_bus(st, [spec], args.timeout) as bus:
@@ -447,7 +447,7 @@ def run_chirp(args, st, spec):
             check = tracking_guard(max(args.max_error, 4 * A), spec.joint)
             what = f"sweep q_d = {q0:.4f} +- {A:g} rad from {f0:g} to {f1:g} Hz"
         confirm(args, f"hil chirp: will enable {describe([spec])} on {spec.channel}, {what} "
-                      f"(logarithmic, {T:g} s, {gains_text}) at {args.rate:g} Hz, then damp "
+                      f"(logarithmic, {T:g} s, {gtext}) at {args.rate:g} Hz, then damp "
                       "and disable. Ctrl-C at any time damps and disables.")
         bus.enable([spec.joint])
         say(args, f"chirp test on {spec.joint}")

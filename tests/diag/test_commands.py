@@ -4,7 +4,6 @@ the silent bus, refusals, and Ctrl-C (SIGINT to this process) during monitor and
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 

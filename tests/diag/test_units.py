@@ -14,7 +14,6 @@ import pytest
 
 from conftest import STANDS
 from drivers.protocols import mit, odrive
-from hil.config import load_config
 from hil.diag import common, motion, table
 from hil.diag.capture import Decoder, decoded_line
 
