@@ -51,6 +51,7 @@ class Actuator(_Table):
     description: str = ""
     protocol: Literal["mit", "odrive"]
     reply_dlc: Literal[6, 8] = 8
+    reply_layout: Literal["ak", "damiao"] = "ak"   # where the 8-byte MIT reply keeps id, error, temperature
     p_min_rad: float | None = None
     p_max_rad: float | None = None
     v_min_rad_s: float | None = None
@@ -299,8 +300,9 @@ class Config:
             specs.append(MotorSpec(
                 joint=j.name, channel=channel, protocol=a.protocol, motor_id=j.motor_id,
                 gear_ratio=j.gear_ratio, direction=j.direction, zero_offset_rad=j.zero_offset_rad,
-                mit_ranges=ranges, reply_dlc=a.reply_dlc, master_id=j.master_id,
-                limits=limits, damping_kd_Nm_s_per_rad=j.damping_kd_Nm_s_per_rad))
+                mit_ranges=ranges, reply_dlc=a.reply_dlc, reply_layout=a.reply_layout,
+                master_id=j.master_id, limits=limits, damping_kd_Nm_s_per_rad=j.damping_kd_Nm_s_per_rad,
+                options={"kt_Nm_per_A": a.torque_constant_Nm_per_A} if a.protocol == "odrive" else {}))
         return specs
 
 
