@@ -90,20 +90,22 @@ def evaluate_truth(truth: dict | str, joints=("hip", "knee"), ignore_s: float = 
     return ev
 
 
-def align_offset_s(log: dict, truth: dict, joint: str, short: str, max_shift: int = 50) -> float:
-    """The clock offset (truth time - telemetry time) that best matches the joint angle."""
+def align_offset_s(log: dict, truth: dict, joint: str, short: str, max_shift_s: float = 5.0) -> float:
+    """The clock offset (truth time - telemetry time) that best matches the joint angle: the
+    emulator's clock starts with its process (real time) or its first frame (lockstep)."""
     rows = data_rows(log)
     t_log = np.asarray([log["t_s"][i] for i in rows], float)
     q_log = np.asarray([log[f"q_a_{joint}"][i] for i in rows], float)
     t_tr, q_tr = _col(truth, "t_s"), _col(truth, f"q_{short}_rad")
     dt = float(np.median(np.diff(t_tr)))
-    best, best_err = 0.0, np.inf
-    for s in range(-max_shift, max_shift + 1):
-        q_i = np.interp(t_log + s * dt, t_tr, q_tr)
-        err = float(np.mean((q_i - q_log) ** 2))
-        if err < best_err:
-            best, best_err = s * dt, err
-    return best
+    max_shift = int(max_shift_s / dt)
+
+    def err(shift: int) -> float:
+        return float(np.mean((np.interp(t_log + shift * dt, t_tr, q_tr) - q_log) ** 2))
+
+    coarse = min(range(-max_shift, max_shift + 1, 10), key=err)
+    best = min(range(coarse - 10, coarse + 11), key=err)
+    return best * dt
 
 
 def torque_error(log: dict | str, truth: dict | str, joints: tuple[str, ...]) -> dict:
