@@ -37,21 +37,10 @@ from drivers.motor import JointCommand, JointLimits, MotorSpec  # noqa: E402
 from drivers.protocols import mit, odrive  # noqa: E402
 from drivers.safety import SafetyConfig  # noqa: E402
 from drivers_peer import MotorPeer  # noqa: E402
+from hil.benchmark.timing import per_call_us  # noqa: E402
 
 RANGES = mit.MitRanges(-12.5, 12.5, -50.0, 50.0, 0.0, 500.0, 0.0, 5.0, -18.0, 18.0)
 LIMITS = JointLimits(-2.0, 2.0, 20.0, 15.0, 400.0, 4.0)
-
-
-def per_call_us(fn, repeat: int = 20000) -> float:
-    for _ in range(500):
-        fn()
-    best = []
-    for _ in range(5):
-        t0 = time.perf_counter_ns()
-        for _ in range(repeat):
-            fn()
-        best.append((time.perf_counter_ns() - t0) / repeat / 1e3)
-    return min(best)
 
 
 def codec_rows() -> list[tuple[str, float]]:

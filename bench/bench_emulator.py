@@ -37,18 +37,7 @@ from drivers.protocols import mit
 from hil.config import load_config
 from sim_backend.plant import Plant
 from sim_backend.server import Emulator, EmulatorThread, Offline
-
-
-def per_call_us(fn, repeat: int) -> float:
-    for _ in range(min(500, repeat)):
-        fn()
-    best = []
-    for _ in range(5):
-        t0 = time.perf_counter_ns()
-        for _ in range(repeat):
-            fn()
-        best.append((time.perf_counter_ns() - t0) / repeat / 1e3)
-    return min(best)
+from hil.benchmark.timing import per_call_us  # noqa: E402
 
 
 def physics_rows(cfg) -> dict:

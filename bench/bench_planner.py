@@ -16,17 +16,7 @@ from scipy.optimize import minimize
 
 from hil.hop_plan import HopParams, choose_durations, plan_hop, plan_landing
 from hil.planning import Knot, _jerk_gram, _rhs, _structure, min_jerk
-
-
-def median_us(fn, repeat: int = 2000) -> float:
-    for _ in range(50):
-        fn()
-    samples = []
-    for _ in range(repeat):
-        t0 = time.perf_counter_ns()
-        fn()
-        samples.append(time.perf_counter_ns() - t0)
-    return statistics.median(samples) / 1e3
+from hil.benchmark.timing import median_us  # noqa: E402
 
 
 def general_qp(p: HopParams, d, order: int = 5, reduced: bool = True):

@@ -6,17 +6,7 @@ import statistics
 import time
 
 import numpy as np
-
-
-def median_us(fn, repeat: int = 2000, warm: int = 50) -> float:
-    for _ in range(warm):
-        fn()
-    samples = []
-    for _ in range(repeat):
-        t0 = time.perf_counter_ns()
-        fn()
-        samples.append(time.perf_counter_ns() - t0)
-    return statistics.median(samples) / 1e3
+from hil.benchmark.timing import median_us  # noqa: E402
 
 
 def components(quick: bool = False) -> list[dict]:
