@@ -97,12 +97,11 @@ def confirm(args, what: str) -> None:
     if stdin is None or not stdin.isatty():
         raise DiagError("refusing to move a motor without --yes (stdin is not a terminal to "
                         "confirm on)", EXIT_REFUSED)
-    try:
-        answer = input("type 'yes' to go on: ")
-    except EOFError:
-        answer = ""
+    sys.stderr.write("type 'yes' to go on: ")  # the prompt too stays off stdout (--json)
+    sys.stderr.flush()
+    answer = stdin.readline()
     if answer.strip().lower() != "yes":
-        raise DiagError("not confirmed: nothing was sent", EXIT_REFUSED)
+        raise DiagError("not confirmed: the motor was not enabled", EXIT_REFUSED)
 
 
 def add_yes(p) -> None:

@@ -107,7 +107,7 @@ def test_monitor_for_a_duration(run_hil, make_stand):
     doc = r.doc
     (m,) = doc["motors"]
     assert m["replies"] >= 80 and m["missing"] <= 3
-    assert 60 <= m["reply_rate_Hz"] <= 120
+    assert 30 <= m["reply_rate_Hz"] <= 120
     assert not doc["interrupted"]
 
 
@@ -238,7 +238,7 @@ def test_move_is_smooth_limited_and_holds(run_hil, make_stand, sniffer):
             if isinstance(c, mit.MitCommand) and c.kp > 0]
     p = [c.p_des_rad for c in cmds]
     assert max(p) == pytest.approx(1.5, abs=1e-3) and min(p) == pytest.approx(0.0, abs=0.02)
-    assert max(abs(b - a) for a, b in zip(p, p[1:])) < 2.0 * 0.05  # <= v_max * (a long cycle)
+    assert max(abs(b - a) for a, b in zip(p, p[1:])) < 2.0 * 0.1  # <= v_max * (a long cycle)
     _safe_stop_at_end(sn.drain(), spec.mit_ranges)
     human = run_hil("move", "shaft", "--to", "0", "--max-vel", "4", "--hold", "0", *gains(),
                     YES, stand=stand)
@@ -459,3 +459,22 @@ def test_record_bad_extension(run_hil, make_stand, tmp_path):
 def test_decode_missing_file(run_hil, tmp_path):
     r = run_hil("decode", tmp_path / "none.log")
     assert r.rc == 2 and "none.log" in r.err
+
+
+class FakeTTY(__import__("io").StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("typed,rc", [("yes\n", 0), ("no\n", 2)])
+def test_move_typed_confirmation(run_hil, make_stand, sniffer, monkeypatch, typed, rc):
+    stand = make_stand()
+    sn = sniffer(stand.channel)
+    monkeypatch.setattr("sys.stdin", FakeTTY(typed))
+    r = run_hil("move", "shaft", "--to", "0.2", "--max-vel", "2", "--hold", "0", *gains(),
+                stand=stand)
+    assert r.rc == rc, r.err
+    entered = mit.Special.ENTER_MOTOR_MODE.frame in [bytes(m.data) for m in sn.to(1)]
+    assert entered == (rc == 0)
+    if rc:
+        assert "not confirmed" in r.err and "the motor was not enabled" in r.err

@@ -247,3 +247,10 @@ def test_help_does_not_import_heavy_modules():
             "if m in sys.modules]; print(bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "[]", out.stderr
+
+
+def test_confirm_prompt_stays_off_stdout(monkeypatch, capsys):
+    monkeypatch.setattr("sys.stdin", FakeTTY("yes\n"))
+    common.confirm(Args(yes=False, json=True), "will move")
+    cap = capsys.readouterr()
+    assert cap.out == "" and "type 'yes'" in cap.err
