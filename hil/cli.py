@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = (
     "sim_backend.cli",
     "hil.diag.commands",
     "hil.commands.bench",
+    "hil.commands.faults",
 )
 
 

@@ -197,7 +197,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
         error = e
         fault_cycle = clock.k - 1       # the cycle in which it was detected (-1: before the loop)
         if tel is not None and not recorded:
-            tel.event(t, fault_cycle, phase, f"fault: {type(e).__name__}: {e}")
+            tel.event(t, fault_cycle, phase, f"fault: {fault_text(e)}")
             recorded = True
 
     try:
@@ -258,7 +258,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     finally:
         if tel:
             if error is not None and not recorded:
-                tel.event(t, clock.k - 1, phase, f"fault: {type(error).__name__}: {error}")
+                tel.event(t, clock.k - 1, phase, f"fault: {fault_text(error)}")
             elif error is None:
                 tel.event(t, clock.k, "done", "done")
             tel.close()
@@ -269,6 +269,14 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     summary["link"] = links.as_dict()
     summary["reply_timeout_s"] = timeout
     return RunResult(summary=summary, log_path=Path(log_path) if log_path else None, error=error)
+
+
+def fault_text(e: BaseException) -> str:
+    """'Kind: reason' of a fault, one line (the telemetry's fault row, the summary)."""
+    reason = str(e).strip()
+    if not reason:
+        reason = {KeyboardInterrupt: "interrupted (SIGINT or Ctrl-C)"}.get(type(e), "no message")
+    return f"{type(e).__name__}: {' '.join(reason.split())}"
 
 
 def _row(t, clock: Clock, info, cmd, data: LegData, bus: MotorBus, compute_us: float) -> list:
@@ -306,7 +314,7 @@ def _summary(ctrl: HopController, clock: Clock, bus: MotorBus | None, error, rt:
         "frames": {j: {"replies": st.replies, "missing": st.missing, "late": st.late,
                        "malformed": st.malformed, "clamped": dict(st.clamped)} for j, st in stats.items()},
         "realtime": rt,
-        "fault": None if error is None else f"{type(error).__name__}: {error}",
+        "fault": None if error is None else fault_text(error),
         "safe_stop": None if bus is None else {"closed": bus.closed, "errors": list(bus.close_errors)},
     }
     return s

@@ -20,6 +20,9 @@ def register(sub, common) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="no wall clock: wait for every reply (only against `hil emulate --lockstep`)")
     p.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO (needs the privilege)")
+    p.add_argument("--reply-timeout", metavar="S", type=float, default=None,
+                   help="how long a cycle waits for its replies (default: the config's "
+                        "control.reply_timeout_s; 2 s with --lockstep)")
     p.add_argument("--yes", action="store_true", help="confirm: this moves the leg")
     p.set_defaults(func=run)
 
@@ -43,21 +46,42 @@ def run(args) -> int:
     cfg = load_config(args.config)
     if args.hops is not None and args.hops < 1:
         raise ValueError("--hops must be at least 1")
+    if args.reply_timeout is not None and not 0 < args.reply_timeout <= 10:
+        raise ValueError(f"--reply-timeout {args.reply_timeout:g}: must be > 0 and <= 10 seconds")
     opts = bus_options(args, cfg)
     chans = ", ".join(opts["channel_map"].get(c, c) for c in cfg.channels)
     confirm(args, f"hil hop: enables {len(cfg.joints)} motors on {opts['interface']} {chans} and hops "
                   f"{args.hops or cfg.hop.hops} time(s) with the {args.controller} controller.")
     result = run_hop(cfg, interface=opts["interface"], channel_map=opts["channel_map"],
                      mode=args.controller, hops=args.hops, log_path=args.log, lockstep=args.lockstep,
-                     decimate=args.log_every, realtime=args.realtime,
+                     decimate=args.log_every, realtime=args.realtime, reply_timeout_s=args.reply_timeout,
                      bus_kwargs={"bitrate": opts["bitrate"]} if opts["bitrate"] else None)
-    print_summary(result.summary, args.json)
+    s = result.summary
+    started = s["safe_stop"] is not None          # the bus opened: motors may have moved
+    if args.json or started:
+        print_summary(s, args.json)
     if result.error is not None:
-        from hil.errors import one_line_error
-        msg = one_line_error(result.error) or f"{type(result.error).__name__}: {result.error}"
-        print(f"hil hop: stopped: {msg} (motors damped and disabled)", file=sys.stderr)
-        return 130 if isinstance(result.error, KeyboardInterrupt) else 1
+        print(f"hil hop: {stop_message(result.error, s)}", file=sys.stderr)
+        if isinstance(result.error, KeyboardInterrupt):
+            return 130
+        if isinstance(result.error, SystemExit) and getattr(result.error, "signum", None):
+            return 128 + result.error.signum       # drivers.safety.Terminated (SIGTERM)
+        return 1
     return 0
+
+
+def stop_message(error: BaseException, summary: dict) -> str:
+    """One line: why the run stopped, and whether the safe stop reached the motors."""
+    from hil.errors import one_line_error
+    from hil.run import fault_text
+
+    msg = one_line_error(error) or fault_text(error)
+    stop = summary.get("safe_stop")
+    if stop is None:                                # the bus never opened: nothing moved
+        return msg
+    if stop.get("errors"):
+        return f"stopped: {msg} (the safe stop could not reach every motor: {stop['errors'][0]})"
+    return f"stopped: {msg} (motors damped and disabled)"
 
 
 def print_summary(s: dict, as_json: bool) -> None:

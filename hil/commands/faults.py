@@ -1,0 +1,79 @@
+"""`hil faults`: the fault matrix (hil.faults): each fault injected during a hop against the
+emulated leg, its detection and the safe stop measured on the bus; prints the table."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+COMMAND = "hil faults --markdown"
+
+
+def register(sub, common) -> None:
+    p = sub.add_parser("faults", help="run the fault matrix against the emulator (table for the README)",
+                       description=__doc__.splitlines()[0] + " " + __doc__.splitlines()[1].strip() +
+                       " In-process cases run on python-can's virtual bus; --vcan adds the cases "
+                       "that need processes on a SocketCAN bus (root, for ip link).")
+    p.add_argument("--quick", action="store_true", help="leave out the slow rows (5 %% loss, 5 ms delay)")
+    p.add_argument("--case", metavar="KEY", action="append", default=None,
+                   help="run only this case (repeatable); --list shows the keys")
+    p.add_argument("--list", action="store_true", help="list the cases and exit")
+    p.add_argument("--vcan", metavar="CHANNEL", default=None,
+                   help="also run the vcan cases on this SocketCAN interface (e.g. vcan0; needs root)")
+    p.add_argument("--markdown", action="store_true", help="print the README's markdown table")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.add_argument("--config", metavar="FILE", default=None, help="leg config TOML (default: config/leg.toml)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="keep each case's telemetry CSV in DIR (default: a temporary folder, removed)")
+    p.add_argument("-o", "--output", metavar="FILE", default=None,
+                   help="also write the markdown table, with the command that made it, to FILE")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import tempfile
+
+    from hil.faults import CASES, markdown, run_matrix, text_table
+
+    if args.list:
+        for c in CASES:
+            print(f"{c.key:16} {c.transport:8} {'' if c.quick else '(slow) '}{c.fault}")
+        return 0
+    keys = args.case
+    if keys:
+        known = {c.key for c in CASES}
+        bad = [k for k in keys if k not in known]
+        if bad:
+            raise ValueError(f"--case {bad[0]}: no such case (hil faults --list shows them)")
+        if args.vcan is None and any(c.transport == "vcan" for c in CASES if c.key in keys):
+            raise ValueError("the vcan cases need --vcan CHANNEL")
+    if args.vcan is not None:
+        if not Path(f"/sys/class/net/{args.vcan}").exists():
+            raise ValueError(f"--vcan {args.vcan}: no such network interface")
+    work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="hil-faults-"))
+
+    def progress(r) -> None:
+        state = "ok" if r.ok else "FAILED: " + "; ".join(r.problems)
+        print(f"hil faults: {r.key}: {r.outcome}, {r.seconds:.1f} s, {state}", file=sys.stderr, flush=True)
+
+    try:
+        results = run_matrix(quick=args.quick, vcan=args.vcan, cfg_path=args.config, workdir=work,
+                             keys=keys, progress=progress)
+    finally:
+        if not args.out:
+            shutil.rmtree(work, ignore_errors=True)
+    table = markdown(results)
+    if args.output:
+        cmd = COMMAND + (" --vcan " + args.vcan if args.vcan else "") + (" --quick" if args.quick else "")
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(f"Produced by `{cmd}`:\n\n{table}\n")
+    if args.json:
+        json.dump([r.as_dict() for r in results], sys.stdout, indent=2, default=str)
+        print()
+    elif args.markdown:
+        print(table)
+    else:
+        print(text_table(results))
+    return 0 if all(r.ok for r in results) else 1
