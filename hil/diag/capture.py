@@ -196,7 +196,10 @@ class Decoder:
         r = mit.decode_reply(d.data, ranges, layout, d.arbitration_id)
         d.values = {"p_rad": r.p_rad, "v_rad_s": r.v_rad_s, "t_Nm": r.t_Nm,
                     "temperature_C": r.temperature_C, "error": r.error,
-                    "error_text": mit.error_name(r.error, layout) if r.error is not None else None}
+                    "error_text": None if r.error is None else
+                    mit.error_name(r.error, layout) if mit.is_fault(r.error, layout) else "none"}
+        if layout == "damiao" and r.error is not None and not mit.is_fault(r.error, layout):
+            d.values["status"] = mit.error_name(r.error, layout)   # disabled / enabled
         if spec is not None:
             q, qdot, tau = JointMap(spec).to_joint(r.p_rad, r.v_rad_s, r.t_Nm)
             d.joint_values = {"q_rad": q, "qdot_rad_s": qdot, "tau_Nm": tau}

@@ -261,6 +261,10 @@ def error_words(spec, code) -> str:
     """The error code of a reply in words, from the protocol adapter."""
     if code is None:
         return "-"
+    if spec.protocol == "mit":  # Damiao's status nibble: 0 disabled / 1 enabled are no errors
+        from drivers.protocols import mit
+        layout = getattr(spec, "reply_layout", "ak")
+        return mit.error_name(code, layout) if mit.is_fault(code, layout) else "none"
     from drivers.protocols import get_protocol
 
     return get_protocol(spec.protocol)(spec).error_name(code)

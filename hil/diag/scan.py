@@ -98,7 +98,8 @@ def _mit_fill(f: Found, data: bytes, spec, ranges) -> None:
         f.side = "motor"
         f.q_rad, f.qdot_rad_s, f.tau_Nm = r.p_rad, r.v_rad_s, r.t_Nm
     f.temperature_C, f.error = r.temperature_C, r.error
-    f.error_text = mit.error_name(r.error, layout) if r.error is not None else "-"
+    if r.error is not None:
+        f.error_text = mit.error_name(r.error, layout) if mit.is_fault(r.error, layout) else "none"
     if layout == "damiao" and r.error is not None:
         f.state = {0: "disabled", 1: "enabled"}.get(r.error, "fault")
     else:
@@ -122,8 +123,8 @@ def scan_mit(bus, channel: str, ids, specs_by_id: dict, ranges_default, master_i
         if mit.is_special(data):
             return False
         mid = data[0]
-        if mid not in ids and current is not None and (mid & 0x0F) == (current & 0x0F):
-            mid = current  # Damiao: only the low nibble of the ID is echoed
+        if current is not None and mid != current and (mid & 0x0F) == (current & 0x0F):
+            mid = current  # Damiao: byte 0 is status << 4 | the ID's low nibble
         if mid not in ids:
             return False
         spec = specs_by_id.get(mid)

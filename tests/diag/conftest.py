@@ -5,13 +5,11 @@ in-process (``hil.cli.main`` with an argv list) with its stdout / stderr capture
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import os
 import signal
+import sys
 import threading
-import time
-import uuid
 from pathlib import Path
 
 import can
@@ -19,17 +17,8 @@ import pytest
 
 from hil.config import load_config
 
-CONFIG = Path(__file__).resolve().parents[2] / "config"
-STANDS = {name: CONFIG / f"stand_{name}.toml" for name in ("ak80-9", "ak10-9", "dm8009", "odrive")}
-_count = itertools.count()
-
-# gains for the AK80-9 stand (flywheel 0.01 kg m^2): about 7 Hz, well damped
-KP, KD = "20", "0.6"
-
-
-def unique_channel() -> str:
-    return f"diag-{os.getpid()}-{next(_count)}-{uuid.uuid4().hex[:6]}"
-
+sys.path.insert(0, os.path.dirname(__file__))
+from diag_helpers import STANDS, unique_channel  # noqa: E402
 
 @dataclasses.dataclass
 class Result:
@@ -140,12 +129,3 @@ def interrupt_after():
     yield arm
     for t in timers:
         t.cancel()
-
-
-def wait_until(pred, timeout_s: float = 5.0, dt: float = 0.01) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(dt)
-    return pred()

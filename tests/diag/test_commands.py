@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from conftest import KD, KP, STANDS, wait_until
+from diag_helpers import KD, KP, STANDS, wait_until
 from drivers.protocols import mit
 from hil.config import load_config
 
@@ -34,6 +34,8 @@ def test_scan_finds_the_stand(run_hil, make_stand, name):
     assert f["q_rad"] == pytest.approx(0.0, abs=0.01)
     if name == "odrive":
         assert f["state"] == "idle" and f["error_text"] == "none"
+    elif name == "dm8009":  # Damiao's reply says whether it is enabled
+        assert f["state"] == "disabled" and f["error_text"] == "none"
     else:
         assert f["error_text"] == "none" and f["temperature_C"] is not None
     human = run_hil("scan", "--ids", "1-4", stand=stand)
@@ -77,7 +79,7 @@ def test_scan_silent_bus(run_hil, make_stand, name, proto):
 
 # -- status and monitor ----------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", ["ak80-9", "odrive"])
+@pytest.mark.parametrize("name", ["ak80-9", "dm8009", "odrive"])
 def test_status(run_hil, make_stand, name):
     stand = make_stand(name)
     r = run_hil("status", "--json", stand=stand)
@@ -86,7 +88,7 @@ def test_status(run_hil, make_stand, name):
     assert m["joint"] == "shaft" and m["motor_id"] == 1 and m["answered"]
     assert m["q_rad"] == pytest.approx(0.0, abs=0.01) and m["error_text"] == "none"
     assert m["age_s"] < 0.1
-    assert m["mode"] == ("idle" if name == "odrive" else "?")
+    assert m["mode"] == {"odrive": "idle", "dm8009": "disabled"}.get(name, "?")
     human = run_hil("status", "1", stand=stand)
     assert human.rc == 0 and "shaft" in human.out and "age [ms]" in human.out
 

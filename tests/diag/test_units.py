@@ -12,7 +12,7 @@ import can
 import numpy as np
 import pytest
 
-from conftest import STANDS
+from diag_helpers import STANDS
 from drivers.protocols import mit, odrive
 from hil.diag import common, motion, table
 from hil.diag.capture import Decoder, decoded_line
@@ -254,3 +254,16 @@ def test_confirm_prompt_stays_off_stdout(monkeypatch, capsys):
     common.confirm(Args(yes=False, json=True), "will move")
     cap = capsys.readouterr()
     assert cap.out == "" and "type 'yes'" in cap.err
+
+
+def test_decode_damiao_reply():
+    st = common.setup(Args(config=str(STANDS["dm8009"])))
+    spec = st.specs[0]
+    assert spec.reply_layout == "damiao"
+    data = mit.encode_reply(mit.MitReply(1, 0.5, 0.0, 0.0, 40.0, 1, 35.0), spec.mit_ranges, 8,
+                            "damiao")
+    assert data[0] == 0x11   # status 1 (enabled) << 4 | ID 1
+    d = Decoder(st.specs).decode(_msg(0, data))
+    assert (d.joint, d.motor_id, d.kind) == ("shaft", 1, "reply")
+    assert d.values["error_text"] == "none" and d.values["status"] == "enabled"
+    assert d.joint_values["q_rad"] == pytest.approx(0.5, abs=1e-3)
