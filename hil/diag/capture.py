@@ -83,7 +83,7 @@ class Decoded:
     data: bytes
     is_remote: bool
     protocol: str | None
-    direction: str          # "to motor", "from motor", "?" 
+    direction: str          # "to motor", "from motor" or "?"
     kind: str               # command, special, reply, heartbeat, request, ..., unknown
     joint: str | None
     motor_id: int | None

@@ -13,7 +13,6 @@ neither is known. Nothing here enables a motor.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -240,6 +239,3 @@ def run_scan(st, channels, ids, protocols, timeout_s: float, listen_s: float,
             bus.shutdown()
     return out
 
-
-def finite_or_none(x):
-    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else x
