@@ -49,7 +49,9 @@ Public API::
         last_states -> list[JointState]
         faults -> list[SafetyFault]     every fault raised so far
         close()                  damping (held safety.damp_hold_s) then disable
-                                 for every motor on every bus, then shut the
+                                 for every motor on every bus (once this bus
+                                 has enabled or damped any motor: a bus that
+                                 only read sends nothing), then shut the
                                  buses.  Tries every bus even if one fails;
                                  never raises; safe to call twice.  Errors
                                  seen while stopping: ``close_errors``.
@@ -256,6 +258,7 @@ class MotorBus:
             self._build_routes(b)
         self.faults: list[SafetyFault] = []
         self.close_errors: list[str] = []
+        self._engaged = False   # set once this bus sends motor-mode or damping frames
         self.last_states: list[JointState] = []
         factory = bus_factory if bus_factory is not None else can.Bus
         use_filters = (interface == "socketcan") if kernel_filters == "auto" \
@@ -640,6 +643,7 @@ class MotorBus:
                     raise SoftLimitFault(f"q = {q:.4f} rad outside [{m.limits.q_min_rad}, "
                                          f"{m.limits.q_max_rad}]: not enabling", m.joint)
         # 3. motor mode; replies (if the protocol sends any) refresh the position
+        self._engaged = True
         self._run(targets, lambda m: m.adapter.enable_frames(), timeout, required=False)
         # 4. first command: hold the measured position with zero gains
         self._run(targets, lambda m: m.adapter.hold_frames(m.reading), timeout,
@@ -666,6 +670,7 @@ class MotorBus:
 
     def damp(self, joints: Iterable[str] | None = None) -> list[JointState]:
         self._check_open()
+        self._engaged = True
         motors = self._select(joints)
         for m in motors:
             m.mode = Mode.DAMPING
@@ -707,7 +712,8 @@ class MotorBus:
 
     # -- the safe stop ------------------------------------------------------------
     def close(self) -> None:
-        """Damping then disable for every motor on every bus; then shut down."""
+        """Damping then disable for every motor on every bus (if this bus ever enabled or damped
+        one); then shut down."""
         if self._closed:
             return
         self._closed = True
@@ -737,6 +743,10 @@ class MotorBus:
                 self.close_errors.append(f"{b.channel}: {what} failed: {e}")
 
     def _safe_stop(self) -> None:
+        if not self._engaged:
+            # Nothing of ours ever moved: a reader (status, monitor, scan) leaves the motors as
+            # it found them, so it cannot cut the power of a leg another process is driving.
+            return
         for m in self._motors:
             m.mode = Mode.DAMPING
         self._broadcast(lambda m: m.adapter.damping_frames(m.kd_damp), "damping")
