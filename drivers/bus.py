@@ -351,6 +351,11 @@ class MotorBus:
         return {m.joint: m.stats for m in self._motors}
 
     @property
+    def driver_modes(self) -> dict[str, str | None]:
+        """Per joint, the driver's own mode as its replies last told it (None: not said)."""
+        return {m.joint: m.adapter.driver_mode(m.reading) for m in self._motors}
+
+    @property
     def bus_stats(self) -> dict[str, BusStats]:
         return {b.channel: b.stats for b in self._buses}
 

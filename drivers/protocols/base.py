@@ -142,3 +142,8 @@ class Protocol(ABC):
 
     def error_name(self, code: int | None) -> str:
         return "none" if not code else f"error {code}"
+
+    def driver_mode(self, reading: "MotorReading | None") -> str | None:
+        """The driver's own mode as its replies tell it ("enabled", "idle", ...), or None
+        when the protocol's replies do not say (an AK reply carries no mode)."""
+        return None

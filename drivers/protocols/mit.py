@@ -415,6 +415,12 @@ class MitProtocol(Protocol):
         self._zero = [Frame(mid, Special.SET_ZERO.frame)]
         self._query = [Frame(mid, pack_command(0.0, 0.0, 0.0, 0.0, 0.0, ranges)[0])]
 
+
+    def driver_mode(self, reading: MotorReading | None) -> str | None:
+        """Damiao replies carry the status nibble (0 disabled, 1 enabled, else a fault code)."""
+        if not self._damiao or reading is None or reading.error is None:
+            return None
+        return {0: "disabled", 1: "enabled"}.get(reading.error, "fault")
     def reply_ids(self) -> tuple[int, ...]:
         return (self.master_id,)
 

@@ -377,6 +377,15 @@ class ODriveProtocol(Protocol):
         self._p = self._v = self._t = 0.0
         self._got_enc = self._got_t = False
 
+    def driver_mode(self, reading: MotorReading | None) -> str | None:
+        """The axis state of the last heartbeat, e.g. "closed_loop_control", "idle"."""
+        if self.axis_state is None:
+            return None
+        try:
+            return AxisState(self.axis_state).name.lower()
+        except ValueError:
+            return f"state {self.axis_state}"
+
     def reply_ids(self):
         return (self._id[CmdId.HEARTBEAT], self._id[CmdId.GET_ENCODER_ESTIMATES],
                 self._torque_id)

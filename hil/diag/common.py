@@ -271,16 +271,10 @@ def error_words(spec, code) -> str:
 
 
 def motor_mode(bus, index: int) -> str:
-    """What the reply tells about the driver's own mode: Damiao's status nibble, ODrive's
-    heartbeat axis state; '?' when the protocol does not say (AK replies have no mode).
-
-    Reads the protocol adapter through a private attribute of MotorBus (no public accessor
-    yet); degrades to '?' if that changes."""
-    try:
-        m = bus._motors[index]
-        adapter, reading = m.adapter, m.reading
-    except Exception:
-        return "?"
+    """What the replies tell about the driver's own mode (Damiao's status nibble, ODrive's
+    heartbeat axis state); '?' when the protocol does not say (AK replies carry no mode)."""
+    mode = bus.driver_modes[bus.joints[index]]
+    return "?" if mode is None else mode
     name = getattr(adapter, "name", "")
     if name == "odrive":
         state = getattr(adapter, "axis_state", None)

@@ -588,3 +588,22 @@ def test_a_bus_never_closed_is_safe_stopped_when_collected(peers, channel):
     gc.collect()
     for mid in (1, 2):
         assert_safe_stop(peer, mid)
+
+
+def test_driver_modes_say_what_the_replies_tell():
+    from drivers.protocols.base import MotorReading
+    from drivers.protocols.mit import MitProtocol, MitRanges
+    from drivers.motor import JointLimits, MotorSpec
+
+    ranges = MitRanges(-12.5, 12.5, -45, 45, 0, 500, 0, 5, -54, 54)
+    limits = JointLimits(-1.0, 1.0, 10.0, 10.0, 100.0, 2.0)
+
+    def spec(layout):
+        return MotorSpec(joint="j", channel="c", protocol="mit", motor_id=1, limits=limits,
+                         damping_kd_Nm_s_per_rad=0.5, mit_ranges=ranges, reply_layout=layout)
+
+    damiao, ak = MitProtocol(spec("damiao")), MitProtocol(spec("ak"))
+    assert damiao.driver_mode(MotorReading(0.0, 0.0, 0.0, 30.0, 1)) == "enabled"
+    assert damiao.driver_mode(MotorReading(0.0, 0.0, 0.0, 30.0, 0)) == "disabled"
+    assert damiao.driver_mode(MotorReading(0.0, 0.0, 0.0, 30.0, 8)) == "fault"
+    assert ak.driver_mode(MotorReading(0.0, 0.0, 0.0, 30.0, 0)) is None
