@@ -494,6 +494,7 @@ def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summar
                 P.append("telemetry's missing column disagrees with the summary")
         if not result.replies_lost_bus and c.faults and any(f.startswith(("drop", "delay")) for f in c.faults):
             P.append("no reply was lost on the bus: the fault did not act")
+        _safe_stop(trace, None, result)
     else:
         result.outcome = "stopped" if fault_text else "did not stop"
         if fault_text is None:
@@ -544,6 +545,16 @@ def _safe_stop(trace: BusTrace, fault_cycle: int | None, result: CaseResult) -> 
     """Every motor: after its last command, damping only, then disable as its last frame."""
     P = result.problems
     stop = trace.safe_stop()
+    detect = trace.round_of(fault_cycle) if fault_cycle is not None else None
+    for j in stop:
+        damped = False
+        for r in trace.rounds[trace.first_command or 0:]:
+            kinds = r.kinds(j)
+            if "command" in kinds and (damped or (detect is not None and r.index > detect)):
+                P.append(f"{j}: received a command in cycle {trace.cycle_of(r.index)}, after "
+                         f"{'damping' if damped else 'the detection'}")
+                break
+            damped = damped or "damping" in kinds
     first_damp, disable_t, first_damp_t = {}, {}, {}
     for j, seq in stop.items():
         kinds = [k for _, k, _ in seq]
@@ -672,15 +683,16 @@ def run_case(c: Case, cfg=None, workdir: str | Path | None = None,
 
 def _settle(emulator, tap: BusTap, specs, timeout_s: float = 5.0) -> None:
     """Wait until the emulator has taken in every frame the tap saw sent to a motor (the last
-    ones are the disables), so its final device states can be checked."""
+    ones are the disables) and no more come, so its final device states can be checked."""
     ids = {(s.channel, s.motor_id) for s in specs}
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    last, stable = -1, 0
+    while time.monotonic() < deadline and stable < 3:
         with tap._lock:
             sent = sum(1 for f in tap.frames if (f.channel, f.arbitration_id) in ids and not f.is_error)
-        if emulator.stats.frames_in >= sent:
-            return
-        time.sleep(0.005)
+        stable = stable + 1 if sent == last and emulator.stats.frames_in >= sent else 0
+        last = sent
+        time.sleep(0.02)
 
 
 def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,

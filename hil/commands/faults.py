@@ -35,6 +35,7 @@ def register(sub, common) -> None:
 def run(args) -> int:
     import tempfile
 
+    from hil.config import ConfigError  # bad arguments are reported like a bad config: one line
     from hil.faults import CASES, markdown, run_matrix, text_table
 
     if args.list:
@@ -46,12 +47,12 @@ def run(args) -> int:
         known = {c.key for c in CASES}
         bad = [k for k in keys if k not in known]
         if bad:
-            raise ValueError(f"--case {bad[0]}: no such case (hil faults --list shows them)")
+            raise ConfigError(f"--case {bad[0]}: no such case (hil faults --list shows them)")
         if args.vcan is None and any(c.transport == "vcan" for c in CASES if c.key in keys):
-            raise ValueError("the vcan cases need --vcan CHANNEL")
+            raise ConfigError("the vcan cases need --vcan CHANNEL")
     if args.vcan is not None:
         if not Path(f"/sys/class/net/{args.vcan}").exists():
-            raise ValueError(f"--vcan {args.vcan}: no such network interface")
+            raise ConfigError(f"--vcan {args.vcan}: no such network interface")
     work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="hil-faults-"))
 
     def progress(r) -> None:

@@ -40,14 +40,14 @@ def confirm(args, what: str) -> None:
 
 def run(args) -> int:
     from hil.cli import bus_options
-    from hil.config import load_config
+    from hil.config import ConfigError, load_config
     from hil.run import run_hop
 
     cfg = load_config(args.config)
     if args.hops is not None and args.hops < 1:
-        raise ValueError("--hops must be at least 1")
+        raise ConfigError("--hops must be at least 1")  # one line, like a config error
     if args.reply_timeout is not None and not 0 < args.reply_timeout <= 10:
-        raise ValueError(f"--reply-timeout {args.reply_timeout:g}: must be > 0 and <= 10 seconds")
+        raise ConfigError(f"--reply-timeout {args.reply_timeout:g}: must be > 0 and <= 10 seconds")
     opts = bus_options(args, cfg)
     chans = ", ".join(opts["channel_map"].get(c, c) for c in cfg.channels)
     confirm(args, f"hil hop: enables {len(cfg.joints)} motors on {opts['interface']} {chans} and hops "

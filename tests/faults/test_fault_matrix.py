@@ -1,0 +1,125 @@
+"""The fault matrix (issue 8), in-process rows: each fault injected during a hop against the
+emulated leg over a python-can virtual bus; what the controller detects, after how many cycles,
+and that every motor then received damping and disable frames, as a tap on the bus saw them;
+the telemetry complete up to the fault, parseable, ending with the fault and its reason.
+
+hil.faults does the measuring and checks (result.problems lists what failed); these tests add
+each row's expected figures. Lockstep: cycles are counted in frames, never in wall time. The
+processes-and-kernel rows are in tests/vcan/test_faults_vcan.py."""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.faults import CASES, HOOK_CYCLE, case, run_case
+from hil.telemetry import data_rows, read_log
+
+WATCHDOG = 10   # config/leg.toml control.watchdog_cycles
+IN_PROCESS = [c.key for c in CASES if c.transport == "virtual"]
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    return {}, tmp_path_factory.mktemp("faults")
+
+
+def result(results, key):
+    cache, work = results
+    if key not in cache:
+        cache[key] = run_case(case(key), workdir=work)
+    return cache[key]
+
+
+def check_stop(r, kind: str, detected_after: int | None = None):
+    assert r.ok, r.problems
+    assert r.outcome == "stopped" and r.detected_by.startswith(kind + ":"), r.detected_by
+    assert r.rows_lost == 0
+    assert r.damped_after is not None and r.damped_after <= 2      # the issue's bound
+    assert r.disabled_after_ms is not None                         # disable seen, after damping
+    if detected_after is not None:
+        assert r.detected_after == detected_after, (r.onset_cycle, r.fault_cycle)
+    log = read_log(r.log)
+    assert log["event"][-1] == "fault: " + r.detected_by
+    assert int(log["cycle"][-1]) == r.fault_cycle
+    assert [int(log["cycle"][i]) for i in data_rows(log)] == list(range(r.fault_cycle))
+
+
+def test_every_in_process_case_is_a_test():
+    assert set(IN_PROCESS) == {"loss-1", "loss-5", "loss-20", "delay-20ms", "delay-5ms", "bus-off", "error-frame",
+                               "overtemp", "soft-limit", "exception", "limit", "sigint", "sigterm"}
+
+
+@pytest.mark.parametrize("key", ["loss-1", "loss-5"])
+def test_small_loss_is_ridden_through_and_counted(results, key):
+    r = result(results, key)
+    assert r.ok, r.problems
+    assert r.outcome == "rode through" and r.hops_completed == 1
+    assert r.replies_lost > 0 and r.replies_lost == r.replies_lost_bus   # every loss counted
+    assert r.replies_lost <= r.extra["emulator"]["dropped"]   # it also drops the stop's replies
+    assert r.rows_lost == 0
+    assert r.extra["peak_window_loss"] < 0.10
+    assert r.damped_after == 1          # the hop's end: damping, then disable, as after a fault
+
+
+def test_20_percent_loss_stops_on_the_loss_window(results):
+    r = result(results, "loss-20")
+    check_stop(r, "LinkFault")
+    assert "replies lost" in r.detected_by
+    assert 2 <= r.detected_after <= 200       # the 200-cycle window fills at about 100 cycles
+
+
+def test_bus_off_silent_emulator_is_the_watchdog(results):
+    check_stop(result(results, "bus-off"), "WatchdogFault", WATCHDOG)
+
+
+def test_replies_delayed_beyond_the_watchdog(results):
+    r = result(results, "delay-20ms")
+    check_stop(r, "WatchdogFault", WATCHDOG)
+    assert r.extra["emulator"]["delayed"] > 0
+
+
+def test_replies_delayed_within_the_watchdog_are_not_seen_as_a_delay(results):
+    """A limitation, pinned: a 5 ms delay looks like a 5-cycle latency to the host (MIT replies
+    carry no sequence number). The lost replies of the first 5 cycles are counted; what stops the
+    run (if anything) is the control degrading, here its landing command leaving the limits."""
+    r = result(results, "delay-5ms")
+    assert r.ok, r.problems
+    assert r.replies_lost == r.replies_lost_bus == 2 * 5
+    if r.outcome == "stopped":
+        assert r.rows_lost == 0 and r.damped_after <= 2
+        assert not r.detected_by.startswith(("LinkFault", "WatchdogFault"))
+
+
+def test_can_error_frame_bus_off(results):
+    check_stop(result(results, "error-frame"), "BusFault", 1)
+
+
+def test_over_temperature_error_code(results):
+    r = result(results, "overtemp")
+    check_stop(r, "MotorErrorFault", 1)
+    assert "knee" in r.detected_by and "over-temperature" in r.detected_by
+
+
+def test_soft_limit_crossing(results):
+    r = result(results, "soft-limit")
+    check_stop(r, "SoftLimitFault", 1)
+    assert "knee" in r.detected_by and "0.8" in r.detected_by
+
+
+def test_exception_inside_the_controller(results):
+    r = result(results, "exception")
+    check_stop(r, "RuntimeError", 1)
+    assert r.fault_cycle == HOOK_CYCLE
+
+
+def test_command_outside_the_limits_never_reaches_the_motors(results):
+    r = result(results, "limit")
+    check_stop(r, "LimitFault", 1)
+    assert r.damped_after == 0          # damping went out in place of the refused command
+
+
+@pytest.mark.parametrize("key,kind", [("sigint", "KeyboardInterrupt"), ("sigterm", "Terminated")])
+def test_signals_to_the_controller(results, key, kind):
+    r = result(results, key)
+    check_stop(r, kind, 1)
+    assert r.fault_cycle == HOOK_CYCLE
