@@ -125,8 +125,7 @@ def test_gains_default_from_config_and_refused_above_limits(leg):
     with pytest.raises(common.DiagError, match="kp_max_Nm_per_rad"):
         motion.gains(leg, knee, 1e5, 1.0)
     stand = common.setup(Args(config=str(STANDS["ak80-9"])))
-    with pytest.raises(common.DiagError, match="pass --kp and --kd"):
-        motion.gains(stand, stand.specs[0], None, None)
+    assert motion.gains(stand, stand.specs[0], None, None) == (20.0, 0.6)   # the stand's [joint_control]
 
 
 # -- confirmation ----------------------------------------------------------------------------
