@@ -87,7 +87,8 @@ class Case:
                                             # (what happens is documented, either is checked)
     expect_fault: tuple[str, ...] = ()      # the exception class names accepted
     onset: str = "reply"                    # how the fault shows: reply (missing), error,
-                                            # soft-limit, injected, action
+                                            # soft-limit, injected, action (vcan: when the test
+                                            # acted), silence (the last cycle seen on the bus)
     transport: str = "virtual"              # "virtual" (in-process) or "vcan" (processes)
     action: str | None = None               # vcan: link-down, kill-emulator, sigint, sigterm
     quick: bool = True                      # in `hil faults --quick`
@@ -129,7 +130,7 @@ CASES: tuple[Case, ...] = (
     Case("sigterm", "SIGTERM to the controller (in-process)", hook="sigterm",
          expect_fault=("Terminated",), onset="injected"),
     Case("vcan-down", "the bus interface going away (ip link set down)", transport="vcan",
-         action="link-down", expect_fault=("BusFault",), onset="action",
+         action="link-down", expect_fault=("BusFault",), onset="silence",
          note="nothing can reach the motors any more: the safe stop's frames fail "
               "(close_errors); only the drivers' own timeout can act"),
     Case("emulator-killed", "the emulator process killed (SIGKILL)", transport="vcan",
@@ -162,6 +163,7 @@ class Seen:
     is_remote: bool = False
     is_extended: bool = False
     by_tap: bool = False          # a frame the tap itself sent (error-frame injection)
+    ts: float = math.nan          # the frame's own timestamp (SocketCAN: the kernel's, time.time())
 
 
 class BusTap:
@@ -205,7 +207,7 @@ class BusTap:
             if msg is None:
                 continue
             seen = Seen(time.monotonic(), channel, msg.arbitration_id, bytes(msg.data),
-                        msg.is_error_frame, msg.is_remote_frame, msg.is_extended_id)
+                        msg.is_error_frame, msg.is_remote_frame, msg.is_extended_id, ts=msg.timestamp)
             with self._lock:
                 self.frames.append(seen)
                 key = (channel, msg.arbitration_id)
@@ -253,6 +255,7 @@ class Round:
     """One control cycle's worth of frames: what each motor was sent, what it answered."""
 
     index: int
+    ts: float = math.nan          # the first frame's own timestamp
     sent: dict[str, list[tuple[str, float]]] = field(default_factory=dict)   # joint -> (kind, t)
     replies: dict[str, list[mit.MitReply]] = field(default_factory=dict)
     injected: list[Seen] = field(default_factory=list)   # error frames, strangers
@@ -304,6 +307,7 @@ class BusTrace:
             if spec is not None:
                 if cur is None or spec.joint in cur.sent:
                     cur = self._new()
+                    cur.ts = f.ts
                 cur.sent.setdefault(spec.joint, []).append((frame_kind(f.data, spec.mit_ranges), f.t))
                 continue
             if f.data:
@@ -363,6 +367,11 @@ class BusTrace:
                 if any(not lo <= self.q_joint(j, rep) <= hi for rep in reps):
                     return r.index
         return None
+
+    def cycle_at(self, ts: float) -> int | None:
+        """The last loop cycle whose frames went out (by their own timestamps) before ts."""
+        before = [r.index for r in self.loop_rounds() if r.ts <= ts]
+        return self.cycle_of(before[-1]) if before else None
 
     def lost_replies(self) -> int:
         """Loop commands that got no reply from their motor before its next frame."""
@@ -530,6 +539,10 @@ def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summar
             onset = None if r is None else trace.cycle_of(r)
         elif c.onset in ("injected", "action"):
             onset = injected_cycle
+        elif c.onset == "silence":
+            # the cycle in flight when the bus went silent: its frames are the last seen (whether
+            # its replies still reached the controller's socket cannot be seen from outside)
+            onset = trace.cycle_of(trace.last_command)
         result.onset_cycle = onset
         if onset is None:
             P.append(f"the fault's onset ({c.onset}) was not seen on the bus")
@@ -738,7 +751,7 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
                 raise RuntimeError(f"the hop ended or stalled before cycle {action_cycle}: "
                                    f"{ctl.stderr.read().strip() if ctl.poll() is not None else 'timeout'}")
             time.sleep(0.002)
-        sent = tap.commands_to(channel, first.motor_id)
+        t_action = time.time()     # the clock of the frames' timestamps (the kernel's)
         if c.action == "link-down":
             _ip(channel, "down")
             link_down = True
@@ -748,7 +761,6 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
             ctl.send_signal(signal.SIGINT if c.action == "sigint" else signal.SIGTERM)
         else:
             raise ValueError(f"unknown action {c.action!r}")
-        injected = sent - 3      # the cycle whose frames had gone out when it acted
         out, err = ctl.communicate(timeout=timeout_s)
         if link_down:
             _ip(channel, "up")
@@ -777,6 +789,11 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
         result.problems.append("hil hop exited 0 after the fault")
     if "Traceback" in (err or "") or len(err_lines) != 1:
         result.problems.append(f"hil hop's stderr is not one line: {err_lines[:3]}")
+    injected = None
+    try:
+        injected = BusTrace(frames, specs).cycle_at(t_action)   # the last cycle out before it acted
+    except (ValueError, TypeError):
+        pass
     evaluate(c, frames, specs, summary, log_path, _limits(cfg), injected, result)
     if c.action == "link-down":
         # nothing can leave a downed interface: the safe stop's frames are expected to fail,

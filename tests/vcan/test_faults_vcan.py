@@ -1,0 +1,85 @@
+"""The fault matrix's rows that need processes and a kernel bus (issue 8): `hil emulate` and
+`hil hop` as their own processes on vcan0 (lockstep), a tap socket in this process recording
+every frame. The interface going away, the emulator process killed, SIGINT and SIGTERM to the
+controller process; and `hil` on a channel that is down or does not exist: one line, non-zero.
+
+hil.faults.run_vcan_case does the measuring and the checks (result.problems lists what failed),
+the same code `hil faults --vcan vcan0` runs."""
+
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+
+from hil.faults import case, run_vcan_case
+
+WATCHDOG = 10
+
+
+def run(key, vcan_channel, tmp_path, python):
+    r = run_vcan_case(case(key), vcan_channel, workdir=tmp_path, python=python)
+    assert r.ok, (r.problems, r.extra)
+    assert r.rows_lost == 0
+    return r
+
+
+def check_safe_stop(r):
+    assert r.damped_after is not None and r.damped_after <= 2
+    assert r.disabled_after_ms is not None
+
+
+@pytest.mark.parametrize("key,kind,code", [("vcan-sigint", "KeyboardInterrupt", 130),
+                                           ("vcan-sigterm", "Terminated", 143)])
+def test_signal_to_the_controller_process(vcan_channel, tmp_path, python, key, kind, code):
+    r = run(key, vcan_channel, tmp_path, python)
+    assert r.detected_by.startswith(kind + ":")
+    assert r.extra["exit_status"] == code
+    assert 1 <= r.detected_after <= 2          # caught in the cycle it arrived in (or the next)
+    check_safe_stop(r)
+
+
+def test_emulator_process_killed(vcan_channel, tmp_path, python):
+    r = run("emulator-killed", vcan_channel, tmp_path, python)
+    assert r.detected_by.startswith("WatchdogFault:")
+    assert r.detected_after == WATCHDOG
+    check_safe_stop(r)                          # sent, and seen on vcan0, though no one obeys
+
+
+def test_interface_going_away(vcan_channel, vcan_link, tmp_path, python):
+    """Nothing can leave a downed interface: the controller detects it at the next send, the log
+    ends with the fault, and the summary says the safe stop could not reach the motors (the
+    drivers' own command timeout is all that is left: see the README's note)."""
+    r = run("vcan-down", vcan_channel, tmp_path, python)
+    assert r.detected_by.startswith("BusFault:")
+    assert 1 <= r.detected_after <= 3
+    assert r.extra["close_errors"]
+    assert "could not reach" in r.extra["stderr"][0]
+
+
+def test_hil_on_a_channel_that_is_down(vcan_channel, vcan_link, python):
+    vcan_link.down()
+    try:
+        for argv in (["hop", "-i", "socketcan", "-c", vcan_channel, "--yes"],
+                     ["status", "-i", "socketcan", "-c", vcan_channel]):
+            p = subprocess.run([python, "-m", "hil.cli", *argv], capture_output=True, text=True, timeout=120)
+            lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+            assert p.returncode != 0, (argv, p.stdout, p.stderr)
+            assert len(lines) == 1 and "Traceback" not in p.stderr, (argv, p.stderr)
+            assert vcan_channel in lines[0] or "down" in lines[0].lower(), lines[0]
+    finally:
+        vcan_link.up()
+
+
+@pytest.mark.parametrize("argv", [
+    ["hop", "-i", "socketcan", "-c", "nosuchcan0", "--yes"],
+    pytest.param(["status", "-i", "socketcan", "-c", "nosuchcan0"], marks=pytest.mark.xfail(
+        strict=True, reason="reported: python-can logs 'Could not access SocketCAN device nosuchcan0' to "
+        "stderr through logging's last-resort handler, a second line before hil's own; hil hop quiets it "
+        "(hil.commands.hop.quiet_library_logs), hil.cli.main could do it for every command")),
+])
+def test_hil_on_a_channel_that_does_not_exist(vcan_channel, python, argv):
+    p = subprocess.run([python, "-m", "hil.cli", *argv], capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode != 0 and len(lines) == 1 and "Traceback" not in p.stderr, (argv, p.stderr)
+    assert "nosuchcan0" in lines[0], lines[0]
