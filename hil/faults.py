@@ -62,12 +62,12 @@ import can
 from drivers.motor import JointMap, MotorSpec
 from drivers.protocols import mit
 
-HOOK_CYCLE = 1700            # the push: the knee near its peak torque (about 600 N*m)
+HOOK_CYCLE = 1700            # the push: the knee near its peak torque (about 640 N*m)
 FAULT_T_S = 1.7              # emulated time of the emulator's faults (lockstep: cycle + 2)
 RIDE_T_S = 0.5               # small losses start in the first stand and last to the end
 MATRIX_REPLY_TIMEOUT_S = 0.01  # lockstep: a lost reply costs this, not LOCKSTEP_REPLY_TIMEOUT_S
 VCAN_REPLY_TIMEOUT_S = 0.25  # processes on vcan0 (user-mode Linux is slow)
-VCAN_ACTION_CYCLE = 1200     # the vcan cases act in the descent (the log shows the cycle)
+VCAN_ACTION_CYCLE = 1200     # the vcan cases act in the descent (about 300 N*m at the knee)
 
 
 # --- the cases ------------------------------------------------------------------------------
@@ -100,19 +100,17 @@ CASES: tuple[Case, ...] = (
          note="ridden through: the joint keeps its last reading, the Kalman filter predicts, "
               "every loss counted"),
     Case("loss-5", "reply loss 5 %", (f"drop=0.05@{RIDE_T_S}",), expect="ride", quick=False,
-         note="ridden through (loss stays under 10 % of any 200-cycle window)"),
-    Case("loss-20", "reply loss 20 %", (f"drop=0.2@{FAULT_T_S}",), expect_fault=("LinkFault",),
-         note="more than 10 % of the replies of 200 cycles lost"),
+         note="ridden through: under 10 % of any 200-cycle window"),
+    Case("loss-20", "reply loss 20 %", (f"drop=0.2@{FAULT_T_S}",), expect_fault=("LinkFault",)),
     Case("delay-20ms", "replies delayed 20 ms (beyond the deadline and the watchdog)",
-         (f"delay=0.02@{FAULT_T_S}",), expect_fault=("WatchdogFault",),
-         note="no reply for watchdog_cycles = 10 cycles"),
+         (f"delay=0.02@{FAULT_T_S}",), expect_fault=("WatchdogFault",)),
     Case("delay-5ms", "replies delayed 5 ms (beyond the deadline, within the watchdog)",
          (f"delay=0.005@{FAULT_T_S}",), expect="any", quick=False,
-         note="not detected as a delay: 5 replies per joint lost, then every reply 5 cycles old "
-              "(an MIT reply has no sequence number: to the host it is a slow link); the control "
-              "degrades and the landing's command leaves the limits"),
+         note="not seen as a delay: 5 replies per joint lost, then every reply 5 cycles old (MIT "
+              "replies carry no sequence number); the control degrades until the landing's "
+              "command leaves the limits"),
     Case("bus-off", "bus-off: the emulator stops replying", (f"silent@{FAULT_T_S}",),
-         expect_fault=("WatchdogFault",), note="no reply for watchdog_cycles = 10 cycles"),
+         expect_fault=("WatchdogFault",)),
     Case("error-frame", "CAN error frame: bus-off (from another node)", hook="error-frame",
          expect_fault=("BusFault",), onset="injected"),
     Case("overtemp", "motor error code: over-temperature (knee)",
@@ -853,30 +851,34 @@ def _cell(x, fmt="{}") -> str:
 
 
 def markdown(results: Sequence[CaseResult], vcan_listed: bool = True) -> str:
-    """The README table."""
+    """The README table; notes (what a row means) as numbered footnotes below it."""
     head = ("| fault | outcome | detected by | detected after (cycles) | damped after (cycles) "
             "| disabled after (ms) | log rows lost | check |")
     lines = [head, "|" + "---|" * 8]
+    notes: list[str] = []
     done = {r.key for r in results}
     for r in results:
         if r.outcome == "rode through":
-            by = (f"counted: {r.replies_lost} replies lost (bus: {r.replies_lost_bus}), "
-                  f"hop completed" if r.ok else "; ".join(r.problems))
+            by = f"counted: {r.replies_lost} replies lost (bus: {r.replies_lost_bus}); hop completed"
             detected = "-"
         else:
             by = r.detected_by
             detected = _cell(r.detected_after)
         if r.note:
-            by = f"{by} ({r.note})" if by else r.note
+            notes.append(r.note)
+            by += f" [{len(notes)}]"
         by = by.replace("|", "/")
+        check = "ok" if r.ok else "FAILED: " + "; ".join(r.problems).replace("|", "/")
         lines.append(f"| {r.fault} | {r.outcome} | {by} | {detected} | {_cell(r.damped_after)} | "
-                     f"{_cell(r.disabled_after_ms, '{:.0f}')} | {_cell(r.rows_lost)} | "
-                     f"{'ok' if r.ok else 'FAILED: ' + '; '.join(r.problems).replace('|', '/')} |")
+                     f"{_cell(r.disabled_after_ms, '{:.0f}')} | {_cell(r.rows_lost)} | {check} |")
     if vcan_listed:
         for c in CASES:
             if c.transport == "vcan" and c.key not in done:
-                lines.append(f"| {c.fault} | not run here | tests/vcan/test_faults_vcan.py, or "
-                             f"`hil faults --vcan vcan0` (root) | | | | | |")
+                lines.append(f"| {c.fault} | not run here: tests/vcan/test_faults_vcan.py, or `hil faults "
+                             f"--vcan vcan0` (root) | | | | | | |")
+    if notes:
+        lines.append("")
+        lines += [f"[{i}] {n}" for i, n in enumerate(notes, 1)]
     return "\n".join(lines)
 
 

@@ -9,6 +9,16 @@ import sys
 from pathlib import Path
 
 COMMAND = "hil faults --markdown"
+COLUMNS = """Each fault is injected during the hop against the emulated leg: in the push (cycle 1700, about
+640 N*m at the knee) in-process, in the descent (cycle 1200, about 300 N*m) in the vcan rows; a third node on the bus records every frame. *detected after*:
+control cycles from the first one in which the fault shows (on the bus, or when it was injected) to
+the one in which the controller detected it (its telemetry fault row), both counted. *damped after*:
+cycles from that detection to the one by which every motor had received damping (kp = 0, kd > 0,
+t_ff = 0), counted in frames on the bus (0: in place of the refused command); after it each motor
+receives nothing but damping, then disable as its last frame. *disabled after*: wall time from the
+first damping frame to the last disable (the drivers hold the damping 50 ms; never asserted).
+*log rows lost*: cycles before the detection with no telemetry row (the log is read back and ends
+with the fault and its reason)."""
 
 
 def register(sub, common) -> None:
@@ -65,11 +75,11 @@ def run(args) -> int:
     finally:
         if not args.out:
             shutil.rmtree(work, ignore_errors=True)
-    table = markdown(results)
+    table = markdown(results, vcan_listed=not keys)
     if args.output:
         cmd = COMMAND + (" --vcan " + args.vcan if args.vcan else "") + (" --quick" if args.quick else "")
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(f"Produced by `{cmd}`:\n\n{table}\n")
+        Path(args.output).write_text(f"Produced by `{cmd}`:\n\n{table}\n\n{COLUMNS}\n")
     if args.json:
         json.dump([r.as_dict() for r in results], sys.stdout, indent=2, default=str)
         print()
