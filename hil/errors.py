@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 
+class CommandError(RuntimeError):
+    """A command that cannot go on for a reason outside the program (a helper process that
+    did not start, a missing tool): reported as one line."""
+
+
 def one_line_error(e: BaseException) -> str | None:
     """A one-line reason for an expected failure, or None for a bug (let it raise)."""
     from hil.config import ConfigError
     from hil.model import ModelError, ReachError
     from hil.planning import PlanningError
 
-    expected: list[type] = [ConfigError, ModelError, ReachError, PlanningError, FileNotFoundError,
+    expected: list[type] = [CommandError, ConfigError, ModelError, ReachError, PlanningError, FileNotFoundError,
                             PermissionError, IsADirectoryError]
     try:
         from drivers.errors import DriverError

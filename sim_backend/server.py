@@ -395,6 +395,10 @@ class BusServer:
                 kw["bitrate"] = self.bitrate
             try:
                 self.buses[ch] = self.bus_factory(**kw)
+            except (can.CanError, OSError, ValueError, ImportError) as e:
+                self.close()
+                from drivers.errors import BusFault
+                raise BusFault(f"cannot open {self.interface} bus: {e}", ch) from e
             except BaseException:
                 self.close()
                 raise

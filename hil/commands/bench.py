@@ -49,12 +49,13 @@ def _fmt(v, digits=1) -> str:
 def run(args) -> int:
     from hil.benchmark.closed_loop import available_transport, run_case
     from hil.benchmark.components import components
+    from hil.errors import CommandError
 
     try:
         import msgpack  # noqa: F401  (udp_multicast)
         import tomli_w  # noqa: F401
     except ImportError as e:
-        raise RuntimeError(f"hil bench needs the bench extra: pip install -e '.[bench]' ({e.name} missing)") from None
+        raise CommandError(f"hil bench needs the bench extra: pip install -e '.[bench]' ({e.name} missing)") from None
     duration = args.duration or (5.0 if args.quick else 60.0)
     rates = tuple(float(r) for r in args.rates.split(",")) if args.rates else RATES
     cases = [CASES[int(i) - 1] for i in args.cases.split(",")] if args.cases else CASES
@@ -63,7 +64,7 @@ def run(args) -> int:
     if not args.no_loop:
         kind = available_transport() if args.transport == "auto" else args.transport
         if kind is None:
-            raise RuntimeError("no bus for the closed-loop cases: no vcan0, and udp-netns needs root "
+            raise CommandError("no bus for the closed-loop cases: no vcan0, and udp-netns needs root "
                                "(run as root, or --no-loop for the component figures)")
         with tempfile.TemporaryDirectory(prefix="hil-bench-") as d:
             for name, cfg_path, mode in cases:

@@ -41,7 +41,8 @@ def _spawn_emulator(args, cfg_path: str, truth: Path, lockstep: bool) -> subproc
     if not line.startswith("ready"):
         proc.kill()
         err = proc.stderr.read().strip().splitlines()
-        raise RuntimeError(f"the emulator did not start: {(err or [line.strip() or 'no output'])[-1]}")
+        from hil.errors import CommandError
+        raise CommandError(f"the emulator did not start: {(err or [line.strip() or 'no output'])[-1]}")
     return proc
 
 

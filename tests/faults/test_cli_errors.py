@@ -62,9 +62,6 @@ def test_a_config_that_does_not_load(capsys, bad_configs, command, kind):
     assert {"invalid": "invalid TOML", "unknown key": "unknown key", "missing": "file not found"}[kind] in line
 
 
-@pytest.mark.xfail(strict=True, reason="hil/commands/demo.py (reported): when the emulator process "
-                   "cannot open the bus, _spawn_emulator raises RuntimeError, which hil.errors does not "
-                   "turn into one line: a traceback. Remove this mark when it is fixed.")
 def test_demo_on_a_bus_that_does_not_exist(capsys):
     one_line_failure(capsys, ["demo", "-i", "socketcan", "-c", "nosuchcan0"], "nosuchcan0")
 
