@@ -95,9 +95,9 @@ def load_or_reject(path, which: str) -> None:
     try:
         specs = cfg.motor_specs()
     except ValueError as e:
-        if str(e).startswith("MitRanges.") and "finite" in str(e):
-            KNOWN["catalogue range not finite"] = KNOWN.get("catalogue range not finite", 0) + 1
-            return  # the known loader gap: test_catalogue_ranges_must_be_finite
+        if "must be a finite number" in str(e):
+            KNOWN["non-finite number loaded"] = KNOWN.get("non-finite number loaded", 0) + 1
+            return  # the known loader gap: test_non_finite_numbers_are_rejected_on_load
         raise
     assert len(specs) == len(cfg.joints)
     model = load_model(cfg)
@@ -137,18 +137,22 @@ def test_every_rejection_is_one_line_naming_file_and_key(workdir):
         assert one_line(e.value) and "leg.toml" in str(e.value) and re.search(pattern, str(e.value)), str(e.value)
 
 
-@pytest.mark.xfail(strict=True, reason="hil.config gap (reported): an actuator range of inf or nan "
-                   "(p_max_rad = inf) passes load_config, and cfg.motor_specs() then raises a ValueError "
-                   "(MitRanges ... must be a finite number) that `hil hop` prints as a traceback. Remove "
-                   "this mark when load_config rejects it with a ConfigError.")
-def test_catalogue_ranges_must_be_finite(workdir):
-    (workdir / "leg.toml").write_text((CONFIG_DIR / "leg.toml").read_text())
-    text = (CONFIG_DIR / "actuators.toml").read_text()
-    assert "p_max_rad = 12.5" in text
-    (workdir / "actuators.toml").write_text(text.replace("p_max_rad = 12.5", "p_max_rad = inf"))
+@pytest.mark.xfail(strict=True, reason="hil.config gap (reported): pydantic floats accept inf and nan, so "
+                   "e.g. an actuator range `p_max_rad = inf` or a joint's `gear_ratio = inf` passes load_config, "
+                   "and cfg.motor_specs() then raises a ValueError (... must be a finite number) that `hil hop` "
+                   "prints as a traceback. Fix: allow_inf_nan=False in hil.config._Table's ConfigDict. Remove "
+                   "this mark when load_config rejects them with a ConfigError.")
+@pytest.mark.parametrize("file,old,new", [("actuators.toml", "p_max_rad = 12.5", "p_max_rad = inf"),
+                                          ("leg.toml", "gear_ratio = 6.0", "gear_ratio = inf")])
+def test_non_finite_numbers_are_rejected_on_load(workdir, file, old, new):
+    for name in ("leg.toml", "actuators.toml"):
+        (workdir / name).write_text((CONFIG_DIR / name).read_text())
+    text = (CONFIG_DIR / file).read_text()
+    assert old in text
+    (workdir / file).write_text(text.replace(old, new))
     try:
         cfg = load_config(workdir / "leg.toml")
     except ConfigError as e:
-        assert one_line(e) and "p_max_rad" in str(e)
+        assert one_line(e) and old.split(" =")[0] in str(e)
         return
     cfg.motor_specs()   # a config that loads must give motor specs
