@@ -9,6 +9,7 @@ import subprocess
 import textwrap
 import threading
 import time
+import re
 from pathlib import Path
 
 import pytest
@@ -26,9 +27,7 @@ def quiet_stand(tmp_path: Path, stand: str = "ak80-9") -> Path:
     text = (CONFIG / f"stand_{stand}.toml").read_text()
     text = text.replace('urdf = "stand.urdf"', f'urdf = "{CONFIG / "stand.urdf"}"')
     text = text.replace('actuators = "actuators.toml"', f'actuators = "{CONFIG / "actuators.toml"}"')
-    lines = [ln for ln in text.splitlines()
-             if not ln.startswith(("torque_noise_Nm", "torque_bias_Nm"))]
-    text = "\n".join(lines) + "\ntorque_noise_Nm = 0.0\ntorque_bias_Nm = 0.0\n"
+    text = re.sub(r"(?m)^(torque_noise_Nm|torque_bias_Nm) = .*$", r"\1 = 0.0", text)
     path = tmp_path / f"stand_{stand}_quiet.toml"
     path.write_text(text)
     return path
