@@ -64,10 +64,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def quiet_library_logs() -> None:
+    """python-can and drivers log what goes wrong (a device that cannot be opened, a safe stop
+    that could not be sent) through logging's last-resort handler when nothing is configured:
+    a second line on stderr beside the command's own one-line reason, which says the same (and
+    the JSON summaries carry it). Keep those records off stderr unless logging is set up."""
+    import logging
+
+    if logging.getLogger().handlers:
+        return
+    for name in ("can", "drivers"):
+        lg = logging.getLogger(name)
+        if not lg.handlers:
+            lg.addHandler(logging.NullHandler())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from hil.errors import one_line_error
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    quiet_library_logs()
     parser = build_parser()
     if not argv:
         parser.print_help(sys.stderr)

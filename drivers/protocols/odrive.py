@@ -202,6 +202,14 @@ def _need(data, n: int, what: str) -> None:
         raise FrameError(f"{what} needs {n} bytes, got {len(data)}", None, len(data))
 
 
+def _finite_floats(what: str, values: tuple) -> tuple:
+    """Decoded float32 fields must be numbers: a NaN or inf on the wire is a malformed frame."""
+    for v in values:
+        if not math.isfinite(v):
+            raise FrameError(f"{what} carries a non-finite value ({v})")
+    return values
+
+
 def _f32(name: str, x: float) -> float:
     x = _finite(name, x)
     if abs(x) > 3.4028234663852886e38:
@@ -267,7 +275,7 @@ def encode_set_input_pos(pos_rev: float, vel_ff_rev_s: float = 0.0,
 
 def decode_set_input_pos(data) -> InputPos:
     _need(data, 8, "Set_Input_Pos")
-    p, v, t = _FHH.unpack(data)
+    p, v, t = _finite_floats("Set_Input_Pos", _FHH.unpack(data))
     return InputPos(p, v * I16_SCALE, t * I16_SCALE)
 
 
@@ -277,7 +285,7 @@ def encode_set_input_vel(vel_rev_s: float, torque_ff_Nm: float = 0.0) -> bytes:
 
 def decode_set_input_vel(data) -> InputVel:
     _need(data, 8, "Set_Input_Vel")
-    return InputVel(*_FF.unpack(data))
+    return InputVel(*_finite_floats("Set_Input_Vel", _FF.unpack(data)))
 
 
 def encode_set_input_torque(torque_Nm: float) -> bytes:
@@ -286,7 +294,7 @@ def encode_set_input_torque(torque_Nm: float) -> bytes:
 
 def decode_set_input_torque(data) -> float:
     _need(data, 4, "Set_Input_Torque")
-    return _F.unpack(data)[0]
+    return _finite_floats("Set_Input_Torque", _F.unpack(data))[0]
 
 
 def encode_encoder_estimates(pos_rev: float, vel_rev_s: float) -> bytes:
@@ -295,7 +303,7 @@ def encode_encoder_estimates(pos_rev: float, vel_rev_s: float) -> bytes:
 
 def decode_encoder_estimates(data) -> EncoderEstimates:
     _need(data, 8, "Get_Encoder_Estimates")
-    return EncoderEstimates(*_FF.unpack(data))
+    return EncoderEstimates(*_finite_floats("Get_Encoder_Estimates", _FF.unpack(data)))
 
 
 def encode_iq(setpoint_A: float, measured_A: float) -> bytes:
@@ -304,7 +312,7 @@ def encode_iq(setpoint_A: float, measured_A: float) -> bytes:
 
 def decode_iq(data) -> Iq:
     _need(data, 8, "Get_Iq")
-    return Iq(*_FF.unpack(data))
+    return Iq(*_finite_floats("Get_Iq", _FF.unpack(data)))
 
 
 def encode_torques(target_Nm: float, estimate_Nm: float) -> bytes:
@@ -313,7 +321,7 @@ def encode_torques(target_Nm: float, estimate_Nm: float) -> bytes:
 
 def decode_torques(data) -> Torques:
     _need(data, 8, "Get_Torques")
-    return Torques(*_FF.unpack(data))
+    return Torques(*_finite_floats("Get_Torques", _FF.unpack(data)))
 
 
 def encode_clear_errors(identify: bool | None = None) -> bytes:

@@ -48,7 +48,6 @@ def run(args) -> int:
         raise ConfigError("--hops must be at least 1")  # one line, like a config error
     if args.reply_timeout is not None and not 0 < args.reply_timeout <= 10:
         raise ConfigError(f"--reply-timeout {args.reply_timeout:g}: must be > 0 and <= 10 seconds")
-    quiet_library_logs()
     opts = bus_options(args, cfg)
     chans = ", ".join(opts["channel_map"].get(c, c) for c in cfg.channels)
     confirm(args, f"hil hop: enables {len(cfg.joints)} motors on {opts['interface']} {chans} and hops "
@@ -69,19 +68,6 @@ def run(args) -> int:
             return 128 + result.error.signum       # drivers.safety.Terminated (SIGTERM)
         return 1
     return 0
-
-
-def quiet_library_logs() -> None:
-    """python-can and drivers log what goes wrong (a device that cannot be opened, a safe stop
-    that could not be sent) to stderr through logging's last-resort handler when nothing is
-    configured; hil hop reports the same in its own one line (and in the JSON summary), so keep
-    those records off stderr unless the caller set up logging."""
-    import logging
-
-    for name in ("can", "drivers"):
-        lg = logging.getLogger(name)
-        if not lg.handlers and not logging.getLogger().handlers:
-            lg.addHandler(logging.NullHandler())
 
 
 def stop_message(error: BaseException, summary: dict) -> str:

@@ -137,11 +137,6 @@ def test_every_rejection_is_one_line_naming_file_and_key(workdir):
         assert one_line(e.value) and "leg.toml" in str(e.value) and re.search(pattern, str(e.value)), str(e.value)
 
 
-@pytest.mark.xfail(strict=True, reason="hil.config gap (reported): pydantic floats accept inf and nan, so "
-                   "e.g. an actuator range `p_max_rad = inf` or a joint's `gear_ratio = inf` passes load_config, "
-                   "and cfg.motor_specs() then raises a ValueError (... must be a finite number) that `hil hop` "
-                   "prints as a traceback. Fix: allow_inf_nan=False in hil.config._Table's ConfigDict. Remove "
-                   "this mark when load_config rejects them with a ConfigError.")
 @pytest.mark.parametrize("file,old,new", [("actuators.toml", "p_max_rad = 12.5", "p_max_rad = inf"),
                                           ("leg.toml", "gear_ratio = 6.0", "gear_ratio = inf")])
 def test_non_finite_numbers_are_rejected_on_load(workdir, file, old, new):

@@ -40,7 +40,7 @@ ODRIVE_DECODERS = [odrive.decode_heartbeat, odrive.decode_estop, odrive.decode_s
 
 def rejected(e: FrameError, f: Fz) -> None:
     assert one_line(e), repr(str(e))
-    assert "DLC" in str(e) or "bytes" in str(e), str(e)
+    assert "DLC" in str(e) or "bytes" in str(e) or "non-finite" in str(e), str(e)
 
 
 def finite(*xs) -> bool:

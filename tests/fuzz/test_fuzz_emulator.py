@@ -141,10 +141,6 @@ def test_bus_server_survives_a_frame_storm():
     count("emulator", n)
 
 
-@pytest.mark.xfail(strict=True, reason="sim_backend bug (reported): ODriveDevice.receive takes a NaN or inf "
-                   "Set_Input_Pos/Vel/Torque value, the torque clamp lets NaN through, and the next physics "
-                   "step raises ValueError (cannot convert float NaN to integer) out of Emulator.handle; a "
-                   "BusServer then stops serving. Remove this mark when it is fixed.")
 def test_emulator_refuses_non_finite_odrive_setpoints():
     import struct
 

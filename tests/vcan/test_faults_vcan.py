@@ -73,10 +73,7 @@ def test_hil_on_a_channel_that_is_down(vcan_channel, vcan_link, python):
 
 @pytest.mark.parametrize("argv", [
     ["hop", "-i", "socketcan", "-c", "nosuchcan0", "--yes"],
-    pytest.param(["status", "-i", "socketcan", "-c", "nosuchcan0"], marks=pytest.mark.xfail(
-        strict=True, reason="reported: python-can logs 'Could not access SocketCAN device nosuchcan0' to "
-        "stderr through logging's last-resort handler, a second line before hil's own; hil hop quiets it "
-        "(hil.commands.hop.quiet_library_logs), hil.cli.main could do it for every command")),
+    ["status", "-i", "socketcan", "-c", "nosuchcan0"],
 ])
 def test_hil_on_a_channel_that_does_not_exist(vcan_channel, python, argv):
     p = subprocess.run([python, "-m", "hil.cli", *argv], capture_output=True, text=True, timeout=120)
