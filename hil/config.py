@@ -130,6 +130,7 @@ class Control(_Table):
     reply_timeout_s: PositiveFloat = 0.0008
     watchdog_cycles: Annotated[int, Field(ge=1)] = 10
     max_overrun_cycles: Annotated[int, Field(ge=1)] = 20
+    safe_stop_damp_s: Annotated[float, Field(ge=0, le=5)] = 0.001
 
     @model_validator(mode="after")
     def _timeout(self) -> "Control":

@@ -21,7 +21,7 @@ controller says about itself:
                   refused command of the detection cycle. After it a motor receives nothing but
                   damping, then exit-motor-mode (disable) as its last frame: checked per motor.
   disabled after  wall time from the first damping frame to the last motor's disable frame: the
-                  drivers hold the damping for SafetyConfig.damp_hold_s (50 ms), re-sent every
+                  drivers hold the damping for SafetyConfig.damp_hold_s (the hop: control.safe_stop_damp_s, 1 ms), re-sent every
                   10 ms, before disabling. Reported, never asserted (shared, loaded machines).
   rows lost       cycles before the detection with no telemetry row. The log is read back with
                   ``hil.telemetry.read_log`` and must end with the fault row and its reason.

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 class LoopStats:
     cycles: int = 0
     overruns: int = 0
+    consecutive_overruns: int = 0
     late_us: list = field(default_factory=list)      # start lateness of each cycle, us
     bus_us: list = field(default_factory=list)       # sending and waiting for the replies
     compute_us: list = field(default_factory=list)   # everything else in the cycle: decode
@@ -60,8 +61,11 @@ class Clock:
             self.stats.late_us.append(late * 1e6)
             if late > self.period_s:
                 self.stats.overruns += 1
+                self.stats.consecutive_overruns += 1
                 # Keep the schedule: skip the missed slots rather than bunching cycles.
                 self.k += int(late // self.period_s)
+            else:
+                self.stats.consecutive_overruns = 0
             t = self.k * self.period_s
             self._start = time.perf_counter()
         self.k += 1

@@ -171,7 +171,9 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     n = len(cfg.joints)
     kf = kalman_from_config(cfg, period)
     specs = cfg.motor_specs(channel_map)
-    safety = SafetyConfig(watchdog_cycles=cfg.control.watchdog_cycles, strict_limits=strict_limits)
+    max_overruns = cfg.control.max_overrun_cycles
+    safety = SafetyConfig(watchdog_cycles=cfg.control.watchdog_cycles, strict_limits=strict_limits,
+                          damp_hold_s=cfg.control.safe_stop_damp_s)
     if reply_timeout_s is not None:
         if not (isinstance(reply_timeout_s, (int, float)) and 0 < reply_timeout_s < math.inf):
             raise ValueError(f"reply_timeout_s must be a positive number of seconds, got {reply_timeout_s!r}")
@@ -217,6 +219,9 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 with gc_paused():
                     while not ctrl.done:
                         t = clock.wait()
+                        if clock.stats.consecutive_overruns >= max_overruns:
+                            raise HopFault(f"{clock.stats.consecutive_overruns} cycles in a row started more "
+                                           f"than one period late: the loop cannot keep {cfg.control.rate_Hz:g} Hz")
                         if cmds is not None:
                             states = bus.cycle(cmds, timeout)
                             in_force, last = last, sent
