@@ -146,7 +146,7 @@ class Impedance(_Table):
     K_p_N_per_m: Pair = (4000.0, 8000.0)
     K_d_N_s_per_m: Pair = (300.0, 600.0)
     flight_K_p_N_per_m: Pair = (3000.0, 3000.0)   # the leg alone, foot in the air
-    flight_K_d_N_s_per_m: Pair = (150.0, 150.0)
+    flight_K_d_N_s_per_m: Pair = (50.0, 150.0)
 
 
 class JointControl(_Table):
