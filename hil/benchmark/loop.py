@@ -75,7 +75,7 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
             error = f"{type(e).__name__}: {e}"
         stats = bus.stats
     st = clock.stats
-    return {"cycles": st.cycles, "lateness_us": _percentiles(st.late_us),
+    return {"cycles": st.cycles, "elapsed_s": clock.k * period, "lateness_us": _percentiles(st.late_us),
             "overruns_1p": st.overruns, "compute_us": _percentiles(st.compute_us),
             "bus_us": _percentiles(st.bus_us), "late_list": st.late_us,
             "missing": sum(s.missing for s in stats.values()), "late": sum(s.late for s in stats.values()),
@@ -101,12 +101,15 @@ def hop_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> dict:
         res = run_hop(cfg, interface=interface, channel_map=channel_map, hops=hops, max_cycles=cycles,
                       log_path=log)
         cols = read_log(log)
-        late = [cols["cycle_us"][i] for i in data_rows(cols)]
+        rows = data_rows(cols)
+        late = [cols["cycle_us"][i] for i in rows]
+        elapsed = (cols["t_s"][rows[-1]] + 1.0 / cfg.control.rate_Hz) if rows else 0.0
     finally:
         os.unlink(log)
     s = res.summary
     frames = s["frames"].values()
-    return {"cycles": s["cycles"], "lateness_us": s["cycle_lateness_us"], "overruns_1p": s["overruns"],
+    return {"cycles": s["cycles"], "elapsed_s": elapsed, "lateness_us": s["cycle_lateness_us"],
+            "overruns_1p": s["overruns"],
             "compute_us": s["compute_us"], "bus_us": s["bus_us"], "late_list": late,
             "missing": sum(f["missing"] for f in frames), "late": sum(f["late"] for f in frames),
             "replies": sum(f["replies"] for f in frames), "error": s["fault"]}

@@ -46,6 +46,12 @@ def _fmt(v, digits=1) -> str:
     return str(v)
 
 
+def _ran(r: dict, duration: float) -> str:
+    if not r.get("error"):
+        return f"{r['ran_s']:.0f} s"
+    return f"stopped at {r['ran_s']:.1f} s: {r['error'].split(':')[0]}"
+
+
 def run(args) -> int:
     from hil.benchmark.closed_loop import available_transport, run_case
     from hil.benchmark.components import components
@@ -81,17 +87,17 @@ def run(args) -> int:
     if loops:
         print(f"Closed loop over {kind}, emulator in another process (real time), {duration:g} s per case\n")
         print("| case | target Hz | achieved Hz | jitter p50 / p99 / max (us) | overruns (>2 periods) | "
-              "host compute p50 / p99 (us) | bus exchange p50 (us) | bus load (of 1 Mbit/s) | missing replies | emulator RTF |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+              "host compute p50 / p99 (us) | bus exchange p50 (us) | bus load (of 1 Mbit/s) | missing replies | emulator RTF | ran |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
         for r in loops:
             if "rate_hz" not in r:
-                print(f"| {r['case']} | {r['target_hz']:g} | failed: {r.get('error')} |||||||")
+                print(f"| {r['case']} | {r['target_hz']:g} | failed: {r.get('error')} ||||||||")
                 continue
             print(f"| {r['case']} | {r['target_hz']:g} | {_fmt(r['rate_hz'])} | {_fmt(r['jitter_p50_us'])} / "
                   f"{_fmt(r['jitter_p99_us'])} / {_fmt(r['jitter_max_us'], 0)} | {r['overruns']} | "
                   f"{_fmt(r['host_compute_us'])} / {_fmt(r['host_compute_p99_us'])} | {_fmt(r['bus_exchange_us'])} | "
                   f"{r['bus_load'] * 100:.0f} % ({r['bus_load_worst'] * 100:.0f} % stuffed) | {r['missing_replies']} | "
-                  f"{_fmt(r['emulator_real_time_factor'], 3)} |")
+                  f"{_fmt(r['emulator_real_time_factor'], 3)} | {_ran(r, duration)} |")
         print()
     print("| component | value | reference |\n|---|---|---|")
     for c in comps:
