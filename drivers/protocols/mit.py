@@ -232,15 +232,20 @@ class MitReply:
     temperature_rotor_C: float | None = None
 
 
+def _require_finite(name: str, x) -> None:
+    """NaN, inf or not a number at all: an EncodeError naming the field, never a frame."""
+    try:
+        finite = math.isfinite(x)
+    except TypeError:
+        raise EncodeError(name, x, "not a number") from None
+    if not finite:
+        raise EncodeError(name, x)
+
+
 def _quantise(name: str, x: float, sc: tuple, clamped: list | None) -> int:
     lo, hi, k, _, umax = sc
     if not lo <= x <= hi:  # also true for NaN
-        try:
-            finite = math.isfinite(x)
-        except TypeError:
-            raise EncodeError(name, x, "not a number") from None
-        if not finite:
-            raise EncodeError(name, x)
+        _require_finite(name, x)
         if clamped is not None:
             clamped.append(name)
         x = lo if x < lo else hi
@@ -302,12 +307,7 @@ def decode_command(data: bytes | bytearray, ranges: MitRanges,
 def _byte(name: str, x: float | None, lo: int, hi: int) -> int:
     if x is None:
         return 0
-    try:
-        finite = math.isfinite(x)
-    except TypeError:
-        raise EncodeError(name, x, "not a number") from None
-    if not finite:
-        raise EncodeError(name, x)
+    _require_finite(name, x)
     u = int(math.floor(x + 0.5))
     return lo if u < lo else hi if u > hi else u
 
