@@ -94,7 +94,6 @@ class HopController:
     hop_index: int = 0
     records: list = field(default_factory=list)
     _traj: Trajectory | None = None
-    _phase_t0: float = 0.0
     _lo: tuple = (0.0, 0.0, 0.0)      # lift-off (t, z, zdot) for the ballistic estimate
     _push_end_state: tuple | None = None
 
@@ -148,7 +147,6 @@ class HopController:
     def _start_stand(self, t: float, z_now: float, first: bool = False) -> None:
         p = self.params
         self.phase = "stand"
-        self._phase_t0 = t
         T = max(p.stand_s, FIRST_STAND_MIN_S) if first else max(p.stand_s, 1e-3)
         if first and abs(z_now - p.h0) > 1e-3:
             self._traj = min_jerk([Knot(z_now, 0.0, 0.0), p.P1], [T], p.order, t0=t)
@@ -163,7 +161,6 @@ class HopController:
                     self.phase = "done"
                 else:
                     self.phase = "descent"
-                    self._phase_t0 = t
                     self._traj = plan_takeoff(p, self.durations, t0=t, start=Knot(p.h0, 0.0, 0.0))
                     self.records.append(HopRecord())
         if self.phase in ("descent", "push"):
@@ -217,7 +214,6 @@ class HopController:
         rec = self.records[-1]
         rec.liftoff_t, rec.liftoff_speed = t_end, v_end
         self.phase = "flight"
-        self._phase_t0 = t
 
     def _touchdown(self, t: float, data: LegData, z_hat: float, zdot_hat: float) -> None:
         p = self.params
@@ -225,7 +221,6 @@ class HopController:
         rec = self.records[-1]
         rec.touchdown_t, rec.touchdown_speed = t, zdot_hat
         self.phase = "landing"
-        self._phase_t0 = t
         if self.mode == "compliant":   # re-plan P4 -> P5 from the measured state (eq. 6-7)
             self._traj = plan_landing(p, self.durations, t0=t, start=Knot(z0, zdot_hat, p.landing_a0))
         else:  # the baseline has no landing buffer: it holds the take-off length stiffly

@@ -85,6 +85,18 @@ class Clock:
         return us
 
 
+def percentiles(xs, ps=(50, 99)) -> dict:
+    """{"p50": .., "p99": .., "max": ..} of a list of timings (NaN for an empty one)."""
+    import math
+
+    import numpy as np
+
+    if not len(xs):
+        return {f"p{p}": math.nan for p in ps} | {"max": math.nan}
+    a = np.asarray(xs, dtype=float)
+    return {f"p{p}": float(np.percentile(a, p)) for p in ps} | {"max": float(a.max())}
+
+
 def realtime_setup(cpu: int | None = None, priority: int = 80) -> dict:
     """Best effort: SCHED_FIFO and CPU affinity. Returns what was granted (for the summary)."""
     got = {"sched_fifo": False, "cpu": None}

@@ -52,7 +52,7 @@ from hil.config import G, Config
 from hil.control import LegCommand, LegData
 from hil.estimation import driver_law_torque, kalman_from_config
 from hil.hop import HopController, controller_from_config
-from hil.loop import Clock, gc_paused, realtime_setup
+from hil.loop import Clock, gc_paused, percentiles, realtime_setup
 from hil.model import load_model
 from hil.telemetry import TelemetryWriter
 
@@ -138,13 +138,6 @@ class RunResult:
     summary: dict
     log_path: Path | None
     error: BaseException | None
-
-
-def _percentiles(xs, ps=(50, 99)) -> dict:
-    if not xs:
-        return {f"p{p}": math.nan for p in ps} | {"max": math.nan}
-    a = np.asarray(xs)
-    return {f"p{p}": float(np.percentile(a, p)) for p in ps} | {"max": float(a.max())}
 
 
 def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | None = None,
@@ -313,9 +306,9 @@ def _summary(ctrl: HopController, clock: Clock, bus: MotorBus | None, error, rt:
         "landing_peak_F_hat_N": [r.landing_peak_F_hat for r in recs],
         "cycles": clock.stats.cycles,
         "overruns": clock.stats.overruns,
-        "cycle_lateness_us": _percentiles(clock.stats.late_us),
-        "compute_us": _percentiles(clock.stats.compute_us),
-        "bus_us": _percentiles(clock.stats.bus_us),
+        "cycle_lateness_us": percentiles(clock.stats.late_us),
+        "compute_us": percentiles(clock.stats.compute_us),
+        "bus_us": percentiles(clock.stats.bus_us),
         "frames": {j: {"replies": st.replies, "missing": st.missing, "late": st.late,
                        "malformed": st.malformed, "clamped": dict(st.clamped)} for j, st in stats.items()},
         "realtime": rt,

@@ -20,19 +20,12 @@ import sys
 import numpy as np
 
 
-def _percentiles(xs) -> dict:
-    if not xs:
-        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
-    a = np.asarray(xs, dtype=float)
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
-
-
 def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> dict:
     from drivers.bus import MotorBus
     from drivers.motor import JointCommand
     from drivers.safety import SafetyConfig
     from hil.estimation import driver_law_torque, kalman_from_config
-    from hil.loop import Clock, gc_paused
+    from hil.loop import Clock, gc_paused, percentiles
 
     period = 1.0 / cfg.control.rate_Hz
     n = len(cfg.joints)
@@ -75,9 +68,9 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
             error = f"{type(e).__name__}: {e}"
         stats = bus.stats
     st = clock.stats
-    return {"cycles": st.cycles, "elapsed_s": clock.k * period, "lateness_us": _percentiles(st.late_us),
-            "overruns_1p": st.overruns, "compute_us": _percentiles(st.compute_us),
-            "bus_us": _percentiles(st.bus_us), "late_list": st.late_us,
+    return {"cycles": st.cycles, "elapsed_s": clock.k * period, "lateness_us": percentiles(st.late_us),
+            "overruns_1p": st.overruns, "compute_us": percentiles(st.compute_us),
+            "bus_us": percentiles(st.bus_us), "late_list": st.late_us,
             "missing": sum(s.missing for s in stats.values()), "late": sum(s.late for s in stats.values()),
             "replies": sum(s.replies for s in stats.values()), "error": error}
 
