@@ -161,7 +161,7 @@ class HopPlan:
         return self.landing.t_end + self.params.stand_s
 
     def phase_spans(self) -> list[tuple[str, float, float]]:
-        p, d = self.params, self.durations
+        d = self.durations
         t1 = self.t_takeoff_start
         return [("stand", 0.0, t1), ("descent", t1, t1 + d.descent),
                 ("push", t1 + d.descent, self.t_liftoff), ("flight", self.t_liftoff, self.t_touchdown),

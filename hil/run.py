@@ -51,7 +51,7 @@ from drivers.safety import SafetyConfig
 from hil.config import G, Config
 from hil.control import LegCommand, LegData
 from hil.estimation import driver_law_torque, kalman_from_config
-from hil.hop import HopController, controller_from_config
+from hil.hop import HopController, HopFault, controller_from_config
 from hil.loop import Clock, gc_paused, percentiles, realtime_setup
 from hil.model import load_model
 from hil.telemetry import TelemetryWriter
@@ -206,7 +206,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 # the command that reply answers: enable() left a zero-gain hold in force.
                 q_a = np.array([s.q_rad for s in states])
                 hold = (q_a.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
-                in_force, last = hold, hold
+                in_force = last = sent = hold
                 kf.reset(np.array([s.tau_Nm for s in states]))
                 cmds = None
                 with gc_paused():

@@ -123,8 +123,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.cpu is not None or args.fifo:
         from hil.loop import realtime_setup
-        got = realtime_setup(cpu=args.cpu) if args.fifo else {}
-        if not args.fifo:
+        if args.fifo:
+            realtime_setup(cpu=args.cpu)
+        else:
             import os
             os.sched_setaffinity(0, {args.cpu})
     cfg = load_config(args.config)

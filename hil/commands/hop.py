@@ -93,7 +93,7 @@ def print_summary(s: dict, as_json: bool) -> None:
     print(f"controller        {s['controller']}: {s['hops_completed']}/{s['hops_planned']} hops")
     print(f"lift-off speed    {fmt(s['liftoff_speed_m_s'])} m/s (estimated from the joints)")
     print(f"apex rise         {fmt(s['apex_rise_est_m'])} m (ballistic, from the lift-off speed)")
-    print(f"peak |tau_hat|    " + ", ".join(f"{k} {v:.1f}" for k, v in s.get("peak_tau_hat_Nm", {}).items()) + " N*m")
+    print("peak |tau_hat|    " + ", ".join(f"{k} {v:.1f}" for k, v in s.get("peak_tau_hat_Nm", {}).items()) + " N*m")
     print(f"landing peak F    {fmt(s['landing_peak_F_hat_N'])} N (estimated)")
     print(f"cycles            {s['cycles']}, overruns {s['overruns']}, compute p50 "
           f"{s['compute_us']['p50']:.0f} us, p99 {s['compute_us']['p99']:.0f} us")

@@ -275,17 +275,3 @@ def motor_mode(bus, index: int) -> str:
     heartbeat axis state); '?' when the protocol does not say (AK replies carry no mode)."""
     mode = bus.driver_modes[bus.joints[index]]
     return "?" if mode is None else mode
-    name = getattr(adapter, "name", "")
-    if name == "odrive":
-        state = getattr(adapter, "axis_state", None)
-        if state is None:
-            return "?"
-        from drivers.protocols.odrive import AxisState
-        try:
-            return AxisState(state).name.lower()
-        except ValueError:
-            return f"state {state}"
-    layout = getattr(getattr(adapter, "layout", None), "value", None)
-    if name == "mit" and layout == "damiao" and reading is not None and reading.error is not None:
-        return {0: "disabled", 1: "enabled"}.get(reading.error, "fault")
-    return "?"
