@@ -143,7 +143,7 @@ class RunResult:
 def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | None = None,
             mode: str = "compliant", hops: int | None = None, log_path: str | Path | None = None,
             lockstep: bool = False, decimate: int = 1, max_cycles: int | None = None,
-            realtime: bool = False, bus_kwargs: dict | None = None,
+            realtime: bool = False, cpu: int | None = None, bus_kwargs: dict | None = None,
             handle_signals: bool = True, reply_timeout_s: float | None = None,
             strict_limits: bool = True, link_monitor: bool = True,
             fault_hook: FaultHook | None = None) -> RunResult:
@@ -177,7 +177,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     links = LinkMonitor(names, cfg.control.watchdog_cycles)
     tel = TelemetryWriter(log_path, names, decimate=decimate) if log_path else None
     clock = Clock(period, lockstep=lockstep)
-    rt = realtime_setup(cpu=None) if realtime else {}
+    rt = realtime_setup(cpu=cpu) if realtime else {}
     error: BaseException | None = None
     fault_cycle: int | None = None
     recorded = False

@@ -19,7 +19,10 @@ def register(sub, common) -> None:
                    help="compliant: impedance + hybrid force/position (the paper); stiff: the baseline")
     p.add_argument("--lockstep", action="store_true",
                    help="no wall clock: wait for every reply (only against `hil emulate --lockstep`)")
-    p.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO (needs the privilege)")
+    p.add_argument("--realtime", action="store_true",
+                   help="ask for SCHED_FIFO (needs the privilege); the summary says what was granted")
+    p.add_argument("--cpu", metavar="N", type=int, default=None,
+                   help="with --realtime: pin the controller to CPU N (keep the emulator on another)")
     p.add_argument("--reply-timeout", metavar="S", type=float, default=None,
                    help="how long a cycle waits for its replies (default: the config's "
                         "control.reply_timeout_s; 2 s with --lockstep)")
@@ -54,7 +57,7 @@ def run(args) -> int:
                   f"{args.hops or cfg.hop.hops} time(s) with the {args.controller} controller.")
     result = run_hop(cfg, interface=opts["interface"], channel_map=opts["channel_map"],
                      mode=args.controller, hops=args.hops, log_path=args.log, lockstep=args.lockstep,
-                     decimate=args.log_every, realtime=args.realtime, reply_timeout_s=args.reply_timeout,
+                     decimate=args.log_every, realtime=args.realtime, cpu=args.cpu, reply_timeout_s=args.reply_timeout,
                      bus_kwargs={"bitrate": opts["bitrate"]} if opts["bitrate"] else None)
     s = result.summary
     started = s["safe_stop"] is not None          # the bus opened: motors may have moved
