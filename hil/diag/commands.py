@@ -253,11 +253,12 @@ def run_scan(args) -> int:
 
 @command
 def run_status(args) -> int:
-    from hil.diag.common import EXIT_FAIL, DiagError, emit_json, open_bus, silent_message
+    from hil.diag.common import EXIT_FAIL, DiagError, emit_json, open_bus, refuse_if_driven, silent_message
     from hil.diag.status import read_status, state_rows, table_text
 
     st = _setup(args)
     specs = st.select(args.ids)
+    refuse_if_driven(st, specs)
     with open_bus(st, specs, args.timeout) as bus:
         answered = read_status(bus, specs, heartbeat_s=0.3)  # ODrive: 100 ms heartbeats
         rows = state_rows(bus, specs, answered)
@@ -275,11 +276,12 @@ def run_status(args) -> int:
 
 @command
 def run_monitor(args) -> int:
-    from hil.diag.common import EXIT_FAIL, emit_json, open_bus
+    from hil.diag.common import EXIT_FAIL, emit_json, open_bus, refuse_if_driven
     from hil.diag.status import run_monitor as monitor
 
     st = _setup(args)
     specs = st.select(args.ids)
+    refuse_if_driven(st, specs)
     with open_bus(st, specs, args.timeout) as bus:
         doc = monitor(args, st, specs, bus)
     if args.json:

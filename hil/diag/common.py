@@ -22,6 +22,7 @@ import functools
 import json
 import math
 import sys
+import time
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -231,6 +232,49 @@ def open_bus(st: Setup, specs: Sequence, timeout_s: float = DEFAULT_TIMEOUT_S, *
         watchdog_cycles=st.cfg.control.watchdog_cycles)
     return MotorBus(list(specs), interface=st.interface, bitrate=st.bitrate,
                     reply_timeout_s=timeout_s, safety=safety, **kw)
+
+
+ODRIVE_COMMAND_CMD_IDS = (0x02, 0x07, 0x0B, 0x0C, 0x0D, 0x0E)   # Estop, Set_Axis_State, Set_*
+
+
+def refuse_if_driven(st: Setup, specs: Sequence, listen_s: float = 0.03) -> None:
+    """Listen before querying: refuse if another host is commanding these motors.
+
+    MIT has no read-only frame: a query is a zero-gain command that replaces, for a moment, the
+    command of a controller another process runs (and scan's exit-motor-mode would disable it).
+    A command frame to one of our IDs seen on the bus means someone is driving the leg."""
+    import can
+
+    ids: dict[tuple[str, int], object] = {}
+    for s in specs:
+        if s.protocol == "mit":
+            ids[(s.channel, s.motor_id)] = s
+        else:
+            for cmd in ODRIVE_COMMAND_CMD_IDS:
+                ids[(s.channel, (s.motor_id << 5) | cmd)] = s
+    for ch in dict.fromkeys(s.channel for s in specs):
+        kw = {"interface": st.interface, "channel": ch}
+        if st.bitrate is not None:
+            kw["bitrate"] = st.bitrate
+        try:
+            bus = can.Bus(**kw)
+        except Exception:  # noqa: BLE001 - the MotorBus opened next reports it in one line
+            return
+        try:
+            end = time.monotonic() + listen_s
+            while (left := end - time.monotonic()) > 0:
+                msg = bus.recv(left)
+                if msg is None:
+                    break
+                if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+                    continue
+                s = ids.get((ch, msg.arbitration_id))
+                if s is not None:
+                    raise DiagError(f"another host is commanding {s.joint} (ID {s.motor_id}) on {ch}: "
+                                    "not sending queries into a running leg (watch it with hil record "
+                                    "or candump, which only listen)", EXIT_REFUSED)
+        finally:
+            bus.shutdown()
 
 
 def add_timeout(p, default: float = DEFAULT_TIMEOUT_S) -> None:

@@ -480,3 +480,37 @@ def test_move_typed_confirmation(run_hil, make_stand, sniffer, monkeypatch, type
     assert entered == (rc == 0)
     if rc:
         assert "not confirmed" in r.err and "the motor was not enabled" in r.err
+
+
+def test_reading_commands_refuse_a_leg_another_host_is_driving(run_hil, make_stand):
+    """MIT has no read-only frame: status/monitor listen first and send nothing into a leg that
+    another controller is commanding (a query would replace its command for a moment)."""
+    import threading
+
+    import can
+
+    from drivers.protocols import mit
+
+    stand = make_stand("ak80-9")
+    ranges = mit.MitRanges(-12.5, 12.5, -50, 50, 0, 500, 0, 5, -18, 18)
+    frame, _ = mit.encode_command(mit.MitCommand(0.0, 0.0, 5.0, 0.1, 0.0), ranges)
+    other = can.Bus(interface="virtual", channel=stand.channel)
+    stop = threading.Event()
+
+    def drive():   # the other host's 1 kHz loop
+        while not stop.is_set():
+            other.send(can.Message(arbitration_id=1, data=frame, is_extended_id=False))
+            stop.wait(0.001)
+
+    t = threading.Thread(target=drive, daemon=True)
+    t.start()
+    try:
+        for cmd in (["status"], ["monitor", "--duration", "0.2"]):
+            r = run_hil(*cmd, stand=stand)
+            assert r.rc == 2, (cmd, r.err)
+            assert "another host is commanding shaft (ID 1)" in r.err and len(r.err.strip().splitlines()) == 1
+    finally:
+        stop.set()
+        t.join()
+        other.shutdown()
+    assert run_hil("status", stand=stand).rc == 0      # nobody else on the bus: it reads as before
