@@ -218,7 +218,7 @@ def _setup(args):
 
 @command
 def run_scan(args) -> int:
-    from hil.diag.common import EXIT_FAIL, DiagError, emit_json, parse_ids
+    from hil.diag.common import EXIT_FAIL, DiagError, emit_json, parse_ids, refuse_if_driven
     from hil.diag.scan import run_scan as scan
     from hil.diag.table import fmt, format_table
 
@@ -226,6 +226,11 @@ def run_scan(args) -> int:
     ids = parse_ids(args.ids)
     protocols = args.protocol or list(dict.fromkeys(s.protocol for s in st.specs)) or ["mit"]
     channels = st.channels
+    # The IDs scanned, as the listen-first guard sees them (scan's exit-motor-mode would disable
+    # a motor another host is driving).
+    from types import SimpleNamespace
+    refuse_if_driven(st, [SimpleNamespace(joint="a motor", motor_id=i, protocol=p, channel=ch)
+                          for ch in channels for p in protocols for i in ids])
     found = scan(st, channels, ids, protocols, args.timeout, args.listen, args.actuator,
                  args.master_id)
     where = f"{', '.join(channels)} (IDs {args.ids}, protocol {', '.join(protocols)})"
@@ -430,7 +435,7 @@ def run_chirp(args) -> int:
 
 @command
 def run_latency(args) -> int:
-    from hil.diag.common import EXIT_FAIL, EXIT_REFUSED, DiagError, emit_json, silent_message
+    from hil.diag.common import EXIT_FAIL, EXIT_REFUSED, DiagError, emit_json, refuse_if_driven, silent_message
     from hil.diag.latency import measure_one, measure_rate
     from hil.diag.motion import require_confirmable
     from hil.diag.table import format_table, histogram
@@ -439,6 +444,7 @@ def run_latency(args) -> int:
         raise DiagError("--count must be >= 1", EXIT_REFUSED)
     st = _setup(args)
     specs = st.select(args.ids)
+    refuse_if_driven(st, specs)
     if args.enable:
         from hil.diag.common import confirm, describe
         require_confirmable(args)

@@ -505,10 +505,11 @@ def test_reading_commands_refuse_a_leg_another_host_is_driving(run_hil, make_sta
     t = threading.Thread(target=drive, daemon=True)
     t.start()
     try:
-        for cmd in (["status"], ["monitor", "--duration", "0.2"]):
+        for cmd, who in ((["status"], "shaft (ID 1)"), (["monitor", "--duration", "0.2"], "shaft (ID 1)"),
+                         (["latency", "--count", "10"], "shaft (ID 1)"), (["scan", "--ids", "1-4"], "a motor (ID 1)")):
             r = run_hil(*cmd, stand=stand)
             assert r.rc == 2, (cmd, r.err)
-            assert "another host is commanding shaft (ID 1)" in r.err and len(r.err.strip().splitlines()) == 1
+            assert f"another host is commanding {who}" in r.err and len(r.err.strip().splitlines()) == 1, r.err
     finally:
         stop.set()
         t.join()
