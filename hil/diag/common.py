@@ -237,6 +237,19 @@ def open_bus(st: Setup, specs: Sequence, timeout_s: float = DEFAULT_TIMEOUT_S, *
 ODRIVE_COMMAND_CMD_IDS = (0x02, 0x07, 0x0B, 0x0C, 0x0D, 0x0E)   # Estop, Set_Axis_State, Set_*
 
 
+def data_frames(bus, seconds: float):
+    """The standard data frames a bus receives in the next `seconds` (error, extended and
+    remote frames skipped); ends early when the bus stays quiet until the deadline."""
+    deadline = time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        msg = bus.recv(left)
+        if msg is None:
+            return
+        if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+            continue
+        yield msg
+
+
 def refuse_if_driven(st: Setup, specs: Sequence, listen_s: float = 0.03) -> None:
     """Listen before querying: refuse if another host is commanding these motors.
 
@@ -261,13 +274,7 @@ def refuse_if_driven(st: Setup, specs: Sequence, listen_s: float = 0.03) -> None
         except Exception:  # noqa: BLE001 - the MotorBus opened next reports it in one line
             return
         try:
-            end = time.monotonic() + listen_s
-            while (left := end - time.monotonic()) > 0:
-                msg = bus.recv(left)
-                if msg is None:
-                    break
-                if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
-                    continue
+            for msg in data_frames(bus, listen_s):
                 s = ids.get((ch, msg.arbitration_id))
                 if s is not None:
                     raise DiagError(f"another host is commanding {s.joint} (ID {s.motor_id}) on {ch}: "

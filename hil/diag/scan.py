@@ -156,6 +156,7 @@ def scan_mit(bus, channel: str, ids, specs_by_id: dict, ranges_default, master_i
 def scan_odrive(bus, channel: str, ids, specs_by_id: dict, listen_s: float) -> list[Found]:
     from drivers.motor import motor_to_joint
     from drivers.protocols import odrive
+    from hil.diag.common import data_frames
     from drivers.protocols.base import MotorReading
 
     C = odrive.CmdId
@@ -166,13 +167,7 @@ def scan_odrive(bus, channel: str, ids, specs_by_id: dict, listen_s: float) -> l
     for node in ids:
         if node <= 0x3F:
             _send(bus, odrive.arbitration_id(node, C.GET_ENCODER_ESTIMATES), remote=True)
-    deadline = time.monotonic() + listen_s
-    while (left := deadline - time.monotonic()) > 0:
-        msg = bus.recv(left)
-        if msg is None:
-            break
-        if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
-            continue
+    for msg in data_frames(bus, listen_s):
         node, cmd = odrive.split_id(msg.arbitration_id)
         if node not in ids or cmd not in (C.HEARTBEAT, C.GET_ENCODER_ESTIMATES):
             continue
