@@ -19,6 +19,15 @@ def shade_phases(ax, spans) -> None:
         ax.axvspan(t0, t1, color=PHASE_COLOURS.get(name, "#ffffff"), lw=0, zorder=0)
 
 
+def save(fig, title: str, path: Path, dpi: int = 100) -> Path:
+    """Title, lay out, write the PNG, free the figure."""
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_plan(plan, path: Path) -> Path:
     t = np.linspace(0.0, plan.t_end, 2000)
     s = plan.sample(t)
@@ -31,11 +40,7 @@ def plot_plan(plan, path: Path) -> Path:
     for name, t0, t1 in plan.phase_spans():
         axes[0].text((t0 + t1) / 2, axes[0].get_ylim()[1], name, ha="center", va="bottom", fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Planned body height (minimum jerk, eq. 4)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, "Planned body height (minimum jerk, eq. 4)", path, dpi=110)
 
 
 def _phase_spans_from_log(t, phase) -> list[tuple[str, float, float]]:
@@ -82,11 +87,7 @@ def plot_run(log: dict, out_dir: Path, joints: tuple[str, ...], truth: dict | No
         ax.set_xlabel("t [s]")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-    fig.suptitle("Figure 5: joint torque and angle, desired vs actual")
-    fig.tight_layout()
-    paths.append(out_dir / "fig5_joints.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    paths.append(save(fig, "Figure 5: joint torque and angle, desired vs actual", out_dir / "fig5_joints.png"))
 
     # Figure 6: body position, velocity, acceleration
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
@@ -107,11 +108,7 @@ def plot_run(log: dict, out_dir: Path, joints: tuple[str, ...], truth: dict | No
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Figure 6: body position, velocity and acceleration")
-    fig.tight_layout()
-    paths.append(out_dir / "fig6_body.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    paths.append(save(fig, "Figure 6: body position, velocity and acceleration", out_dir / "fig6_body.png"))
 
     # Figure 7: foot position relative to the hip
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
@@ -123,9 +120,5 @@ def plot_run(log: dict, out_dir: Path, joints: tuple[str, ...], truth: dict | No
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Figure 7: foot position relative to the hip, desired vs actual")
-    fig.tight_layout()
-    paths.append(out_dir / "fig7_foot.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    paths.append(save(fig, "Figure 7: foot position relative to the hip, desired vs actual", out_dir / "fig7_foot.png"))
     return paths

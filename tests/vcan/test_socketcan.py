@@ -6,7 +6,6 @@ helper process the tests start: ``python test_socketcan.py echo|sender ...`` (se
 from __future__ import annotations
 
 import errno
-import os
 import socket
 import struct
 import subprocess
@@ -57,6 +56,18 @@ def recv_all(bus: can.BusABC, quiet_s: float = 0.3) -> list[can.Message]:
 
 
 # ---- the interface itself -------------------------------------------------------------------
+
+def send_until_exit(dump, send, tries: int = 50) -> None:
+    """candump has no "ready" signal: send until it has logged its frames and exited (status 0)."""
+    for _ in range(tries):
+        send()
+        try:
+            dump.proc.wait(timeout=0.2)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    assert dump.proc.wait(timeout=10) == 0
+
 
 def test_vcan0_is_a_socketcan_interface(vcan_channel):
     assert int(open(f"/sys/class/net/{vcan_channel}/type").read()) == ARPHRD_CAN
@@ -158,14 +169,8 @@ def test_cansend_frame_answered_as_candump_shows(can_bus, spawn, python, vcan_ch
     listener = can_bus(can_filters=[{"can_id": 0x001, "can_mask": 0x7FF, "extended": False}])
     dump = spawn([candump, "-L", "-n", "2", f"{vcan_channel},001:7FF,002:7FF"])
     # candump has no "ready" signal: resend until it has logged two frames (request and answer).
-    for _ in range(50):
-        subprocess.run([cansend, vcan_channel, "001#FFFFFFFFFFFFFFFC"], check=True, timeout=10)
-        try:
-            dump.proc.wait(timeout=0.2)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    assert dump.proc.wait(timeout=10) == 0
+    send_until_exit(dump, lambda: subprocess.run([cansend, vcan_channel, "001#FFFFFFFFFFFFFFFC"],
+                                                 check=True, timeout=10))
     dump.stop()
     logged = {line.split(None, 1)[1] for line in dump.lines if line.strip()}
     assert logged == {f"{vcan_channel} 001#FFFFFFFFFFFFFFFC", f"{vcan_channel} 002#0000000000000003"}, dump.lines
@@ -178,14 +183,7 @@ def test_python_can_frame_shown_by_candump(can_bus, spawn, vcan_channel):
     candump = require_tool("candump")
     dump = spawn([candump, "-n", "1", f"{vcan_channel},321:7FF"])
     tx = can_bus()
-    for _ in range(50):
-        tx.send(msg(0x321, bytes.fromhex("DEADBEEF")))
-        try:
-            dump.proc.wait(timeout=0.2)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    assert dump.proc.wait(timeout=10) == 0
+    send_until_exit(dump, lambda: tx.send(msg(0x321, bytes.fromhex("DEADBEEF"))))
     dump.stop()
     assert dump.lines and dump.lines[0].split() == [vcan_channel, "321", "[4]", "DE", "AD", "BE", "EF"]
 
