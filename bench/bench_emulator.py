@@ -8,9 +8,10 @@ out) p50/p99.
 Physics step: ``Plant.step`` on the default leg (3 dof), foot in the air and in stance.
 Responder: ``Emulator.handle`` of one MIT command (decode, firmware, reply encode), no bus.
 Control period: ``Emulator.advance`` (substeps of physics_dt_s, both motor models per substep,
-thermal/timeout ticks, rig check). Offline: ``Offline.cycle`` stepped by an in-process joint PD
-controller that encodes its commands and decodes the replies with the drivers' codec, i.e. the
-whole loop but the bus (target: >= 50x real time). Real-time factor: the emulator serving in
+thermal/timeout ticks, rig check). Offline, two ways, the same in-process joint PD controller
+(reads the joint states, commands joint torques): ``Offline.step`` (joint side, the codec's
+quantisation without bytes: the sweep path, target >= 50x real time) and ``Offline.cycle`` (the
+controller encodes its commands and decodes the replies with the drivers' codec: every byte). Real-time factor: the emulator serving in
 real-time mode while a host thread sends a command to each motor once per period; overruns are
 periods whose physics started more than one period late. Latency: from the host's send() to
 its recv() of the reply; with the default virtual bus both ends are threads of this process
@@ -32,7 +33,7 @@ import uuid
 
 import can
 
-from drivers.motor import JointMap
+from drivers.motor import JointCommand, JointMap
 from drivers.protocols import mit
 from hil.config import load_config
 from sim_backend.plant import Plant
@@ -79,27 +80,44 @@ def period_and_offline(cfg, seconds: float) -> dict:
         emu.advance()
     adv = (time.perf_counter() - t0) / n
 
+    kp, kd = 3000.0, 80.0
+    off = Offline(cfg)
+    off.enable()
+    q_d = off.emulator.plant.q_joint           # the set point only; the loop reads replies
+    states = off.step([JointCommand(q, 0.0, 0.0, 0.0, 0.0) for q in q_d])
+    t0 = time.perf_counter()
+    for _ in range(n):
+        # the controller: joint PD on the reported states, joint torques out
+        states = off.step([JointCommand.torque(kp * (q_d[i] - s.q_rad) - kd * s.qdot_rad_s)
+                           for i, s in enumerate(states)])
+    wall_step = time.perf_counter() - t0
+    assert not off.emulator.plant.held and abs(off.emulator.plant.zdot) < 0.05   # it stood
+
     off = Offline(cfg)
     specs = off.emulator.specs
     off.cycle([(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame) for s in specs])
-    q_d = off.emulator.plant.q_joint           # the set point only; the loop reads replies
     maps = [JointMap(s) for s in specs]
+    ranges = [s.mit_ranges for s in specs]
+    replies = off.cycle(pd_frames(specs, q_d, kp=0.0, kd=0.0))
     t0 = time.perf_counter()
-    replies = []
     for _ in range(n):
-        # the controller: decode the replies, joint PD, encode the commands
-        q = q_d
+        # the same controller, every byte through the codec both ways
+        frames = []
         for i, r in enumerate(replies):
-            rep = mit.decode_reply(r.data, specs[i].mit_ranges)
-            q = list(q)
-            q[i] = maps[i].to_joint(rep.p_rad, rep.v_rad_s, rep.t_Nm)[0]
-        replies = off.cycle(pd_frames(specs, q_d))
-    wall = time.perf_counter() - t0
+            rep = mit.decode_reply(r.data, ranges[i])
+            q, qdot, _ = maps[i].to_joint(rep.p_rad, rep.v_rad_s, rep.t_Nm)
+            m = maps[i].to_motor(0.0, 0.0, 0.0, 0.0, kp * (q_d[i] - q) - kd * qdot)
+            frames.append((specs[i].motor_id, mit.pack_command(*m, ranges[i])[0]))
+        replies = off.cycle(frames)
+    wall_cycle = time.perf_counter() - t0
+    assert not off.emulator.plant.held and abs(off.emulator.plant.zdot) < 0.05
     return {"responder: handle() of one MIT command, reply encoded (us)": handle_us,
             "emulated control period, 2 motors (us)": adv * 1e6,
             "physics_dt_s": emu.dt_s, "substeps per period": emu.substeps,
             "physics only: simulated s per wall s": emu.period_s / adv,
-            "offline with codec and PD controller: simulated s per wall s": n * emu.period_s / wall}
+            "offline, Offline.step + joint PD: simulated s per wall s": n * emu.period_s / wall_step,
+            "offline, Offline.cycle frames + codec + joint PD: simulated s per wall s":
+                n * emu.period_s / wall_cycle}
 
 
 def bus_rows(cfg, seconds: float, interface: str, channel: str | None) -> dict:

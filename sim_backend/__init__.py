@@ -3,11 +3,15 @@ that answer on a CAN bus exactly as the real drivers would (DESIGN.md, "The one 
 
 Modules::
 
-    plant    Plant(cfg, hold=True): the leg (or stand) dynamics; step(tau_joint, dt_s)
+    plant    Plant(cfg, hold=True): the leg (or stand) dynamics; step(tau_joint, dt_s),
+             run(n, dt_s) with the motors driving; owns the motor table
     motor    MitDevice / ODriveDevice: firmware + motor model per joint (motor side)
+    kernel   kernel.cpp, built on first use: the physics-rate loop (motor models, stops,
+             ground, pinocchio::aba, semi-implicit Euler) on numpy buffers, via ctypes
     server   Emulator (frames in -> frames out; advance() = one control period),
              BusServer (python-can buses), EmulatorThread (in-process, for controller tests),
-             SimBus (python-can BusABC for MotorBus(bus_factory=...)), Offline (no bus)
+             SimBus (python-can BusABC for MotorBus(bus_factory=...)), Offline (no bus:
+             cycle(frames), or step(JointCommands) -> JointStates for fast sweeps)
     faults   parse_fault / Faults: --fault drop=, delay=, silent@, error=, stuck@, exit@
     truth    TruthLog: the CSV of what really happened (evaluation only)
     cli      `hil emulate` (also `python -m sim_backend`)

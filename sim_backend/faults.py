@@ -129,6 +129,10 @@ class Faults:
     def __bool__(self) -> bool:
         return bool(self.faults)
 
+    def has(self, kind: str) -> bool:
+        """Any fault of this kind (``drop``, ``delay``, ...)."""
+        return bool(self._by_kind[kind])
+
     def reply_fate(self, joint: str, t_s: float) -> float | None:
         """None: drop this reply; otherwise the delay (s, 0: now) to send it with."""
         for f in self._by_kind["silent"]:

@@ -7,7 +7,9 @@ turns the joint's true state into the torque it applies. Values inside a device 
 (what the wire carries); the joint <-> motor conversion is ``drivers.motor.JointMap`` (read
 once at construction: the gear ratio, direction and zero offset are defined there only).
 
-Motor model, per physics step (motor side unless noted)::
+Motor model, per physics step (motor side unless noted; run by ``kernel.cpp`` on the motor
+table, one row per device: the firmware here writes the command and mode into its row on every
+frame and tick, the kernel writes back the torque and current state)::
 
     p_enc  = quantise(p - p_zero)                  rotor encoder, 2 pi / (2**encoder_bits N_int)
     t_req  = kp (p_des - p_enc) + kd (v_des - v) + t_ff          MIT driver law (ODrive: its
@@ -18,9 +20,11 @@ Motor model, per physics step (motor side unless noted)::
     I      = t_em / (K_t N_int)   ;  dT/dt = (T_amb + R_th R I^2 - T) / tau_th   thermal model
 
 ``tau`` is the true output torque on the joint (the truth log's); the driver measures torque
-from current, so its reading is ``t_em`` plus noise (std ``torque_noise_Nm``, joint side) and
-bias (``torque_bias_Nm``, joint side): the gearbox friction is NOT in the reading, as on a
-real actuator. A disabled or faulted driver applies no torque (t_em = 0 at once).
+from current, so its reading is ``t_em`` plus noise (std ``torque_noise_Nm``, joint side,
+Gaussian, numpy's generator seeded by ``emulator.seed`` and the device index) and bias
+(``torque_bias_Nm``, joint side): the gearbox friction is NOT in the reading, as on a
+real actuator. The thermal model and the error checks run once per control period (``tick``),
+on the period's mean I^2 and peak |t_em| that the kernel accumulates. A disabled or faulted driver applies no torque (t_em = 0 at once).
 
 Errors latch and switch the torque off: over-temperature (T > ``max_temperature_C``),
 over-current (|I| > ``max_current_A``), or injected (``faults``). MIT: entering motor mode
@@ -31,8 +35,9 @@ Clear_Errors.
 from __future__ import annotations
 
 import math
-import random
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from drivers.errors import FrameError
 from drivers.motor import JointMap, MotorSpec
@@ -55,13 +60,60 @@ ODRIVE_ERRORS = {"invalid_state": 0x1, "motor_failed": 0x40, "watchdog": 0x800,
 ODRIVE_CODES = {"overtemp": ODRIVE_ERRORS["overtemp"], "overcurrent": ODRIVE_ERRORS["motor_failed"]}
 
 
+class Slot:
+    """An attribute stored in the device's motor-table row (shared with the kernel)."""
+
+    def __init__(self, field: str) -> None:
+        self.field = field
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        return obj._r[obj._f[self.field]]
+
+    def __set__(self, obj, value: float) -> None:
+        obj._r[obj._f[self.field]] = value
+
+
 class Device:
-    """What the motor models share: the joint map, the electrical, gear and thermal model."""
+    """What the motor models share: the joint map, the electrical, gear and thermal model.
+
+    ``row``: this device's row of the plant's motor table (``Plant.motor_table[index]``) and
+    ``fields`` its column names (``kernel.motor_fields()``); standalone when omitted.
+    """
 
     protocol = "?"
+    MODE_OFF, MODE_MIT, MODE_TORQUE, MODE_POS, MODE_VEL = 0.0, 1.0, 2.0, 3.0, 4.0
+
+    p_zero_rad = Slot("p_zero")            # set-zero offset (firmware, not persistent)
+    t_em_Nm = Slot("t_em")                 # electromagnetic torque (motor side)
+    t_req_Nm = Slot("t_req")               # saturated request (motor side)
+    tau_Nm = Slot("tau")                   # output torque on the joint (joint side), last step
+    tau_em_joint_Nm = Slot("tau_em_joint")  # t_em at the joint
+    _i2_sum = Slot("i2_sum")               # sum of t_em^2 over the period's steps (thermal)
+    _t_abs_max = Slot("t_abs_max")         # max |t_em| over the period (over-current)
+    _steps = Slot("steps")
+    _q = Slot("q")                         # last true joint state the motor saw
+    _qdot = Slot("qdot")
+    _mode = Slot("mode")
 
     def __init__(self, spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
-                 physics_dt_s: float) -> None:
+                 physics_dt_s: float, row: np.ndarray | None = None,
+                 fields: dict[str, int] | None = None) -> None:
+        if row is None:
+            from sim_backend.kernel import motor_fields
+            fields = motor_fields()
+            row = np.zeros(len(fields))
+        self._f = fields
+        self._r = memoryview(row)          # item access returns floats, no numpy scalars
+        self._row = row
+        # the per-frame / per-period paths index the row directly (a Slot costs a call)
+        (self._i_q, self._i_qdot, self._i_t_em, self._i_i2, self._i_tmax, self._i_steps,
+         self._i_stuck) = (fields[n] for n in ("q", "qdot", "t_em", "i2_sum", "t_abs_max", "steps",
+                                               "stuck"))
         self.spec = spec
         self.joint = spec.joint
         self.channel = spec.channel
@@ -80,6 +132,12 @@ class Device:
         self._alpha = 1.0 if lag <= 0.0 else 1.0 - math.exp(-physics_dt_s / lag)
         self._fc, self._b = float(em.gear_friction_Nm), float(em.gear_viscous_Nm_s_per_rad)
         self._inv_veps = 1.0 / float(em.friction_v_eps_rad_s)
+        for name, value in (("p_per_q", self._p_per_q), ("p_at_q0", self._p_at_q0),
+                            ("v_per_qdot", self._v_per_qdot), ("tau_per_t", self._tau_per_t),
+                            ("inv_step", self._inv_step), ("p_step", self.p_step_rad),
+                            ("t_peak", self.t_peak_Nm), ("alpha", self._alpha), ("fc", self._fc),
+                            ("b", self._b), ("inv_veps", self._inv_veps)):
+            row[fields[name]] = value
         self._t_oc = float(em.max_current_A) * self.kt_out_Nm_per_A   # over-current torque
         self._ambient_C = float(em.ambient_C)
         self._r_th, self._tau_th = float(em.thermal_resistance_C_per_W), float(em.thermal_time_constant_s)
@@ -87,26 +145,16 @@ class Device:
         self._t_max_C = float(em.max_temperature_C)
         self._noise_m = float(em.torque_noise_Nm) / abs(self._tau_per_t)   # motor side std
         self._bias_m = float(em.torque_bias_Nm) / self._tau_per_t          # motor side
-        self._rng = random.Random(int(em.seed) * 1009 + index)
+        # measurement noise drawn in blocks (one numpy call per block, seeded per device)
+        self._rng = np.random.default_rng([int(em.seed), 1009, index])
+        self._noise: list[float] = []
         self.timeout_s = float(em.command_timeout_s)
 
         self.temperature_C = self._ambient_C
-        self.p_zero_rad = 0.0            # set-zero offset (firmware, not persistent)
-        self.t_em_Nm = 0.0               # electromagnetic torque (motor side)
-        self.t_req_Nm = 0.0              # saturated request (motor side)
-        self.tau_Nm = 0.0                # output torque on the joint (joint side), last step
-        self.tau_em_joint_Nm = 0.0       # t_em at the joint
-        self._i2_sum = 0.0               # sum of I^2 over the period's steps (thermal)
-        self._t_abs_max = 0.0            # max |t_em| over the period (over-current)
-        self._steps = 0
-        self.stuck: tuple[float, float] | None = None   # frozen (p, v) of a stuck encoder
         self.forced_error: int | None = None            # injected error code
         self.last_frame_t_s = 0.0
         self.frames = 0
         self.malformed = 0
-        # last true joint state seen by ``torque`` (for replies between steps)
-        self._q = 0.0
-        self._qdot = 0.0
 
     # --- conversions and readings ------------------------------------------------------------
 
@@ -115,14 +163,31 @@ class Device:
 
     def encoder(self) -> tuple[float, float]:
         """What the driver's encoder says now: (p, v), motor side, after set-zero."""
-        if self.stuck is not None:
+        r = self._r
+        if r[self._i_stuck]:
             return self.stuck
-        p = math.floor(self.p_motor(self._q) * self._inv_step + 0.5) * self.p_step_rad
-        return p, self._qdot * self._v_per_qdot
+        p = math.floor(self.p_motor(r[self._i_q]) * self._inv_step + 0.5) * self.p_step_rad
+        return p, r[self._i_qdot] * self._v_per_qdot
 
     def measured_torque(self) -> float:
         """Torque from current, motor side: t_em + noise + bias."""
-        return self.t_em_Nm + self._rng.gauss(0.0, self._noise_m) + self._bias_m
+        noise = self._noise
+        if not noise:
+            noise.extend((self._rng.standard_normal(4096) * self._noise_m + self._bias_m).tolist())
+        return self._r[self._i_t_em] + noise.pop()
+
+    @property
+    def stuck(self) -> tuple[float, float] | None:
+        """The frozen (p, v) of a stuck encoder, or None."""
+        r, f = self._r, self._f
+        return (r[f["stuck_p"]], r[f["stuck_v"]]) if r[f["stuck"]] else None
+
+    @stuck.setter
+    def stuck(self, pv: tuple[float, float] | None) -> None:
+        r, f = self._r, self._f
+        r[f["stuck"]] = 0.0 if pv is None else 1.0
+        if pv is not None:
+            r[f["stuck_p"]], r[f["stuck_v"]] = float(pv[0]), float(pv[1])
 
     def freeze_encoder(self) -> None:
         if self.stuck is None:
@@ -132,54 +197,25 @@ class Device:
         """Give the device the joint's true state (before the first step)."""
         self._q, self._qdot = q, qdot
 
-    # --- physics rate --------------------------------------------------------------------------
+    # --- physics rate: kernel.cpp, on this device's row ------------------------------------
 
-    def requested_torque(self, p: float, v: float) -> float | None:
-        """The firmware's torque request (motor side), or None when the bridge is off."""
+    def sync_mode(self) -> None:
+        """Write the firmware's state as the row's torque mode (after every state change)."""
         raise NotImplementedError
-
-    def torque(self, q: float, qdot: float) -> float:
-        """One physics step: the joint's true state in, the torque on the joint out."""
-        self._q, self._qdot = q, qdot
-        if self.stuck is not None:
-            p, v = self.stuck
-        else:
-            p = math.floor((q * self._p_per_q + self._p_at_q0 - self.p_zero_rad) * self._inv_step
-                           + 0.5) * self.p_step_rad
-            v = qdot * self._v_per_qdot
-        t = self.requested_torque(p, v)
-        if t is None:
-            t_em = self.t_req_Nm = 0.0
-        else:
-            tp = self.t_peak_Nm
-            t = tp if t > tp else -tp if t < -tp else t
-            self.t_req_Nm = t
-            t_em = self.t_em_Nm + self._alpha * (t - self.t_em_Nm)
-        self.t_em_Nm = t_em
-        a = abs(t_em)
-        if a > self._t_abs_max:
-            self._t_abs_max = a
-        self._i2_sum += t_em * t_em
-        self._steps += 1
-        x = qdot * self._inv_veps
-        fric = self._fc * (1.0 if x > 1.0 else -1.0 if x < -1.0 else x) + self._b * qdot
-        tau_em = t_em * self._tau_per_t
-        self.tau_em_joint_Nm = tau_em
-        self.tau_Nm = tau = tau_em - fric
-        return tau
 
     # --- control-period rate ------------------------------------------------------------------
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
         """Once per control period: thermal model, error checks, watchdog; cyclic frames."""
-        if self._steps:
-            i2 = self._i2_sum / self._steps / (self.kt_out_Nm_per_A ** 2)
+        r = self._r
+        steps = r[self._i_steps]
+        if steps:
+            i2 = r[self._i_i2] / steps / (self.kt_out_Nm_per_A ** 2)
             power_W = self._r_w * i2
             self.temperature_C += dt_s * (self._ambient_C + self._r_th * power_W
                                           - self.temperature_C) / self._tau_th
-        over_current = self._t_abs_max > self._t_oc
-        self._i2_sum = self._t_abs_max = 0.0
-        self._steps = 0
+        over_current = r[self._i_tmax] > self._t_oc
+        r[self._i_i2] = r[self._i_tmax] = r[self._i_steps] = 0.0
         if self.forced_error is not None:
             self.set_error(self.forced_error)
         elif self.temperature_C > self._t_max_C:
@@ -221,10 +257,12 @@ class MitDevice(Device):
     """
 
     protocol = "mit"
+    kp, kd, p_des, v_des, t_ff = Slot("kp"), Slot("kd"), Slot("p_des"), Slot("v_des"), Slot("t_ff")
 
     def __init__(self, spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
-                 physics_dt_s: float) -> None:
-        super().__init__(spec, actuator, em, index, physics_dt_s)
+                 physics_dt_s: float, row: np.ndarray | None = None,
+                 fields: dict[str, int] | None = None) -> None:
+        super().__init__(spec, actuator, em, index, physics_dt_s, row, fields)
         self.ranges = spec.mit_ranges
         self.layout = ReplyLayout(getattr(spec, "reply_layout", "ak") or "ak")
         self.dlc = 8 if self.layout is ReplyLayout.DAMIAO else int(spec.reply_dlc)
@@ -233,8 +271,8 @@ class MitDevice(Device):
         self._t_ff_zero = self.ranges.step("t_ff")   # |t_ff| below this decodes from "0"
         self.motor_mode = False
         self.error = 0
-        self.p_des = self.v_des = self.kp = self.kd = self.t_ff = 0.0
         self.timed_out = False
+        self._i_cmd = tuple(self._f[n] for n in ("p_des", "v_des", "kp", "kd", "t_ff"))
 
     def owns(self, arbitration_id: int) -> bool:
         return arbitration_id == self.motor_id
@@ -253,11 +291,11 @@ class MitDevice(Device):
 
     def set_error(self, code: int) -> None:
         self.error = int(code)
+        self.sync_mode()
 
-    def requested_torque(self, p: float, v: float) -> float | None:
-        if not self.motor_mode or self.error:
-            return None
-        return self.kp * (self.p_des - p) + self.kd * (self.v_des - v) + self.t_ff
+    def sync_mode(self) -> None:
+        # t = kp (p_des - p) + kd (v_des - v) + t_ff in motor mode without error, else none
+        self._mode = self.MODE_MIT if self.motor_mode and not self.error else self.MODE_OFF
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
         out = super().tick(t_s, dt_s)
@@ -291,20 +329,41 @@ class MitDevice(Device):
             if self.layout is ReplyLayout.DAMIAO and self.forced_error is None:
                 self.error = 0
         else:
-            self.p_des, self.v_des = cmd.p_des_rad, cmd.v_des_rad_s
-            self.kp, self.kd, self.t_ff = cmd.kp, cmd.kd, cmd.t_ff_Nm
+            self.store(cmd.p_des_rad, cmd.v_des_rad_s, cmd.kp, cmd.kd, cmd.t_ff_Nm)
+            return [self.reply()]
         if not self.motor_mode or self.error:
             self.t_em_Nm = 0.0
+        self.sync_mode()
         return [self.reply()]
 
-    def reply(self) -> Reply:
+    def command_in(self, t_s: float, p_des: float, v_des: float, kp: float, kd: float,
+                   t_ff: float) -> None:
+        """A command frame's decoded values arrived at ``t_s`` (counted, feeds the timeout)."""
+        self.frames += 1
+        self.last_frame_t_s = t_s
+        self.timed_out = False
+        self.store(p_des, v_des, kp, kd, t_ff)
+
+    def store(self, p_des: float, v_des: float, kp: float, kd: float, t_ff: float) -> None:
+        """A decoded command (motor side, as the frame carried it): kept in any mode, applied
+        in motor mode only. The caller has counted the frame."""
+        r, (i_p, i_v, i_kp, i_kd, i_t) = self._r, self._i_cmd
+        r[i_p], r[i_v], r[i_kp], r[i_kd], r[i_t] = p_des, v_des, kp, kd, t_ff
+        if not self.motor_mode or self.error:
+            r[self._i_t_em] = 0.0
+
+    def reading(self) -> tuple[float, float, float]:
+        """What the driver reports now, before the wire's quantisation: (p, v, t), motor side."""
         p, v = self.encoder()
+        return p, v, self.measured_torque()
+
+    def reply(self) -> Reply:
+        p, v, t = self.reading()
         if self.layout is ReplyLayout.DAMIAO:
             status = self.error if self.error else (1 if self.motor_mode else 0)
-            r = MitReply(self.motor_id, p, v, self.measured_torque(), self.temperature_C, status,
-                         self.temperature_C)
+            r = MitReply(self.motor_id, p, v, t, self.temperature_C, status, self.temperature_C)
         else:
-            r = MitReply(self.motor_id, p, v, self.measured_torque(), self.temperature_C, self.error)
+            r = MitReply(self.motor_id, p, v, t, self.temperature_C, self.error)
         return self.master_id, mit.encode_reply(r, self.ranges, self.dlc, self.layout)
 
 
@@ -320,23 +379,24 @@ class ODriveDevice(Device):
     """
 
     protocol = "odrive"
+    input_pos_rev, vel_ff_rev_s = Slot("input_pos_rev"), Slot("vel_ff_rev_s")
+    input_vel_rev_s, torque_ff_Nm = Slot("input_vel_rev_s"), Slot("torque_ff_Nm")
+    input_torque_Nm = Slot("t_ff")          # TORQUE_CONTROL's input
+    vel_integrator_Nm = Slot("vel_integrator")
 
     def __init__(self, spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
-                 physics_dt_s: float) -> None:
-        super().__init__(spec, actuator, em, index, physics_dt_s)
+                 physics_dt_s: float, row: np.ndarray | None = None,
+                 fields: dict[str, int] | None = None) -> None:
+        super().__init__(spec, actuator, em, index, physics_dt_s, row, fields)
         self.node_id = int(spec.motor_id)
         self.axis_state = AxisState.IDLE
         self.axis_error = 0
         self.control_mode = ControlMode.POSITION_CONTROL
         self.input_mode = odrive.InputMode.PASSTHROUGH
-        self.input_pos_rev = self.input_vel_rev_s = 0.0
-        self.vel_ff_rev_s = self.torque_ff_Nm = self.input_torque_Nm = 0.0
-        self.vel_integrator_Nm = 0.0
         self._commanded = False
-        self._pos_gain = float(em.odrive_pos_gain_rev_s_per_rev)
-        self._vel_gain = float(em.odrive_vel_gain_Nm_s_per_rev)
-        self._vel_int_gain = float(em.odrive_vel_integrator_gain_Nm_per_rev)
-        self._dt = physics_dt_s
+        self._row[self._f["pos_gain"]] = float(em.odrive_pos_gain_rev_s_per_rev)
+        self._row[self._f["vel_gain"]] = float(em.odrive_vel_gain_Nm_s_per_rev)
+        self._row[self._f["vel_int_gain"]] = float(em.odrive_vel_integrator_gain_Nm_per_rev)
         self._hb_period = float(em.odrive_heartbeat_period_s)
         self._enc_period = float(em.odrive_encoder_period_s)
         self._next_hb = 0.0
@@ -363,27 +423,23 @@ class ODriveDevice(Device):
     def set_error(self, code: int) -> None:
         self.axis_error |= int(code)
         self.axis_state = AxisState.IDLE
+        self.sync_mode()
 
     @property
     def error(self) -> int:
         return self.axis_error
 
-    def requested_torque(self, p: float, v: float) -> float | None:
+    def sync_mode(self) -> None:
+        # closed loop without error: torque input, or the cascaded (position ->) velocity loop
+        # (vel_sp = pos_gain (input_pos - p) + vel_ff; t = vel_gain err + integrator + torque_ff)
         if self.axis_state != AxisState.CLOSED_LOOP_CONTROL or self.axis_error:
-            return None
-        mode = self.control_mode
-        if mode == ControlMode.TORQUE_CONTROL:
-            return self.input_torque_Nm
-        vel_rev_s = v / TWO_PI
-        if mode == ControlMode.POSITION_CONTROL:
-            vel_sp = self._pos_gain * (self.input_pos_rev - p / TWO_PI) + self.vel_ff_rev_s
+            self._mode = self.MODE_OFF
+        elif self.control_mode == ControlMode.TORQUE_CONTROL:
+            self._mode = self.MODE_TORQUE
+        elif self.control_mode == ControlMode.POSITION_CONTROL:
+            self._mode = self.MODE_POS
         else:
-            vel_sp = self.input_vel_rev_s
-        err = vel_sp - vel_rev_s
-        t = self._vel_gain * err + self.vel_integrator_Nm + self.torque_ff_Nm
-        if -self.t_peak_Nm < t < self.t_peak_Nm:  # anti-windup: integrate only when unsaturated
-            self.vel_integrator_Nm += self._vel_int_gain * self._dt * err
-        return t
+            self._mode = self.MODE_VEL
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
         out = super().tick(t_s, dt_s)
@@ -392,6 +448,7 @@ class ODriveDevice(Device):
             self.set_error(ODRIVE_ERRORS["watchdog"])
         if self.axis_state != AxisState.CLOSED_LOOP_CONTROL:
             self.t_em_Nm = 0.0
+        self.sync_mode()
         if self._hb_period > 0.0 and t_s >= self._next_hb - 1e-9:
             self._next_hb = t_s + self._hb_period
             out.append(self._heartbeat())
@@ -461,14 +518,16 @@ class ODriveDevice(Device):
                     self.axis_error = 0
         except (FrameError, ValueError):
             self.malformed += 1
+        self.sync_mode()
         return []
 
 
 def make_device(spec: MotorSpec, actuator: "Actuator", em: "Emulator", index: int,
-                physics_dt_s: float) -> Device:
-    """The device model for a joint's protocol."""
+                physics_dt_s: float, row: np.ndarray | None = None,
+                fields: dict[str, int] | None = None) -> Device:
+    """The device model for a joint's protocol, on its row of the motor table."""
     cls = {"mit": MitDevice, "odrive": ODriveDevice}.get(spec.protocol)
     if cls is None:
         raise ValueError(f"joint {spec.joint!r}: the emulator has no model of protocol {spec.protocol!r} "
                          f"(it emulates: mit, odrive)")
-    return cls(spec, actuator, em, index, physics_dt_s)
+    return cls(spec, actuator, em, index, physics_dt_s, row, fields)

@@ -5,7 +5,8 @@ z up, ground plane z = 0. The model is the controller's own URDF and locked join
 (``hil.model.load_model``): the body on the vertical prismatic ``robot.body_joint`` (its position
 is the body height z), hip pitch and knee; for a test stand, one revolute shaft and nothing else.
 
-Per physics step (semi-implicit Euler, as in Pinocchio's ``simulation-pendulum`` example)::
+Per physics step (semi-implicit Euler, as in Pinocchio's ``simulation-pendulum`` example; run
+by ``kernel.cpp`` with ``pinocchio::aba``, the motor models first, see ``motor.py``)::
 
     tau_total = S^T tau_joint + tau_stops(q, v) + J_foot^T F_ground(q, v)
     vdot      = aba(q, v, tau_total)               # forward dynamics, armature included
@@ -38,6 +39,7 @@ import pinocchio as pin
 
 from hil.config import Config
 from hil.model import LegModel, load_model
+from sim_backend import kernel
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
 _VECTOR_JOINTS = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelRX", "JointModelRY",
@@ -107,9 +109,11 @@ class Plant:
         # state, always kept for the free model (x = full q); the active arrays below
         self._x = x0.copy()
         self._xdot = np.zeros(free.nv)
-        self.grf_x_N = 0.0
-        self.grf_z_N = 0.0
-        self.contact = False
+        self._out = np.zeros(3)                    # grf_x, grf_z, contact: written by the kernel
+        # the motor table: one row per joint, the devices' physics-rate state (motor.py)
+        self.fields = kernel.motor_fields()
+        self.motor_table = np.zeros((self.n_joints, len(self.fields)))
+        self._kernels: dict[bool, kernel.Kernel] = {}
         self._select()
 
     # --- set-up ------------------------------------------------------------------------------
@@ -143,12 +147,19 @@ class Plant:
             self._q, self._v = self._x, self._xdot
             self._jidx = self.leg.q_index
         self._tau = np.zeros(self._model.nv)
-        self._stop_rows = tuple((s.index, s.lo, s.hi, s.k, s.c) for s in self._stops)
-        self._vector_space = all(j.nq == j.nv and j.shortname() in _VECTOR_JOINTS
-                                 for j in self._model.joints[1:])
         self._foot = self._model.getFrameId(self.cfg.robot.foot_frame) if self.has_foot else None
-        self.q_joint = self.q          # joint-map order, plain floats, refreshed by every step
-        self.qdot_joint = self.qdot
+        k = self._kernels.get(self.held)
+        if k is None:
+            k = kernel.Kernel(self._model, self._foot, self._q, self._v, self.motor_table, self._out)
+            k.set_contact(self._k_ground, self._c_ground, self._mu, self._b_ground,
+                          all(j.nq == j.nv and j.shortname() in _VECTOR_JOINTS
+                              for j in self._model.joints[1:]))
+            k.set_stops([(s.index, s.lo, s.hi, s.k, s.c) for s in self._stops])
+            self._kernels[self.held] = k
+        else:
+            k.bind(self._q, self._v, self.motor_table, self._out)
+        self._kernel = k
+        self.motor_table[:, self.fields["v_index"]] = self._jidx
 
     def release(self) -> None:
         """The rig lets go of the body (for good)."""
@@ -170,13 +181,16 @@ class Plant:
 
     @property
     def q(self) -> list[float]:
-        q = self._q
-        return [float(q[i]) for i in self._jidx]
+        q = self._q.tolist()
+        return [q[i] for i in self._jidx]
 
     @property
     def qdot(self) -> list[float]:
-        v = self._v
-        return [float(v[i]) for i in self._jidx]
+        v = self._v.tolist()
+        return [v[i] for i in self._jidx]
+
+    q_joint = q            # joint-map order, plain floats
+    qdot_joint = qdot
 
     @property
     def z(self) -> float:
@@ -225,70 +239,31 @@ class Plant:
 
     # --- the step ----------------------------------------------------------------------------
 
-    def step(self, tau_joint, dt_s: float | None = None) -> None:
-        """Advance one physics step with constant joint torques (joint-map order, N*m).
+    @property
+    def grf_x_N(self) -> float:
+        return float(self._out[0])
 
-        Plain Python floats except for the two Pinocchio calls: on a 3-dof model the numpy
-        element traffic would cost more than the dynamics.
-        """
+    @property
+    def grf_z_N(self) -> float:
+        return float(self._out[1])
+
+    @property
+    def contact(self) -> bool:
+        return bool(self._out[2])
+
+    def run(self, n: int, dt_s: float) -> None:
+        """``n`` physics steps of ``dt_s`` with the motor table's devices driving the joints."""
+        self._kernel.run(n, dt_s)
+        self.t_s += n * dt_s
+
+    def step(self, tau_joint, dt_s: float | None = None) -> None:
+        """One physics step with constant joint torques (joint-map order, N*m), no motors."""
         dt = self.dt_s if dt_s is None else dt_s
-        m, d, q, v = self._model, self._data, self._q, self._v
-        ql = q.tolist()
-        vl = v.tolist()
-        tau = [0.0] * len(vl)
+        tau = self._tau
+        tau[:] = 0.0
         for k, i in enumerate(self._jidx):
             tau[i] = tau_joint[k]
-        for i, lo, hi, k, c in self._stop_rows:
-            x = ql[i]
-            if x < lo:
-                f = k * (lo - x) - c * vl[i]
-                if f > 0.0:
-                    tau[i] += f
-            elif x > hi:
-                f = k * (x - hi) + c * vl[i]
-                if f > 0.0:
-                    tau[i] -= f
-        fid = self._foot
-        if fid is not None:
-            J = pin.computeFrameJacobian(m, d, q, fid, _LWA)  # also places the support joints
-            pz = pin.updateFramePlacement(m, d, fid).translation[2]
-            if pz < 0.0:
-                Jl = J.tolist()
-                Jx, Jz = Jl[0], Jl[2]
-                vx = vz = 0.0
-                for i, vi in enumerate(vl):
-                    vx += Jx[i] * vi
-                    vz += Jz[i] * vi
-                fz = self._k_ground * -pz - self._c_ground * vz
-                if fz > 0.0:
-                    cap = self._mu * fz
-                    fx = -self._b_ground * vx
-                    fx = cap if fx > cap else -cap if fx < -cap else fx
-                    for i in range(len(tau)):
-                        tau[i] += fx * Jx[i] + fz * Jz[i]
-                else:
-                    fz = fx = 0.0
-                self.grf_x_N, self.grf_z_N, self.contact = fx, fz, True
-            else:
-                self.grf_x_N = self.grf_z_N = 0.0
-                self.contact = False
-        tau_a = self._tau
-        for i, ti in enumerate(tau):   # item writes: cheaper than tau_a[:] = tau for 3 values
-            tau_a[i] = ti
-        a = pin.aba(m, d, q, v, tau_a).tolist()
-        if self._vector_space:  # q + v dt is pin.integrate for revolute/prismatic joints
-            for i, ai in enumerate(a):
-                vi = vl[i] + ai * dt
-                qi = ql[i] + vi * dt
-                vl[i] = v[i] = vi
-                ql[i] = q[i] = qi
-        else:
-            v += np.asarray(a) * dt
-            q[:] = pin.integrate(m, q, v * dt)
-            ql, vl = q.tolist(), v.tolist()
-        jidx = self._jidx
-        self.q_joint = [ql[i] for i in jidx]
-        self.qdot_joint = [vl[i] for i in jidx]
+        self._kernel.step_torque(tau, dt)
         self.t_s += dt
 
 

@@ -41,6 +41,8 @@ from typing import Any, Callable, Iterable, NamedTuple, Sequence
 
 import can
 
+from drivers.motor import JointCommand, JointMap, JointState
+from drivers.protocols import mit
 from hil.config import Config
 from sim_backend.faults import Fault, Faults
 from sim_backend.motor import Device, make_device
@@ -91,8 +93,9 @@ class Emulator:
         if [s.joint for s in self.specs] != list(cfg.joint_names):
             raise ValueError(f"specs must be the joint map's joints in order {list(cfg.joint_names)}, "
                              f"got {[s.joint for s in self.specs]}")
+        table, fields = self.plant.motor_table, self.plant.fields
         self.devices: list[Device] = [
-            make_device(s, cfg.actuator(j), em, i, self.dt_s)
+            make_device(s, cfg.actuator(j), em, i, self.dt_s, table[i], fields)
             for i, (s, j) in enumerate(zip(self.specs, cfg.joints))]
         self.channels = tuple(dict.fromkeys(s.channel for s in self.specs))
         self._mit: dict[tuple[str, int], Device] = {}
@@ -194,14 +197,7 @@ class Emulator:
     def advance(self) -> list[Out]:
         """Simulate one control period; the frames that fall due in it."""
         plant, devs = self.plant, self.devices
-        step = plant.step
-        torques = [d.torque for d in devs]
-        rng = range(len(devs))
-        dt = self.dt_s
-        for _ in range(self.substeps):
-            q, qd = plant.q_joint, plant.qdot_joint
-            step([torques[i](q[i], qd[i]) for i in rng], dt)
-        self._sense()
+        plant.run(self.substeps, self.dt_s)   # motors + leg, the devices' rows (kernel.cpp)
         self.t_s = t = (self.stats.periods + 1) * self.period_s
         self.stats.periods += 1
         self._heard.clear()
@@ -244,16 +240,27 @@ class Emulator:
 class Offline:
     """The emulated leg stepped by a controller in-process, with no bus and no thread.
 
-    ``cycle(frames)`` hands over one control cycle's frames (``(arbitration_id, data)`` or
-    ``(arbitration_id, data, is_remote)``, or ``drivers.protocols.base.Frame``), returns the
-    replies (``Out``) answered from the state at the start of the cycle, then simulates one
-    period with the commands received. Same plant, devices, codec and faults as on the bus.
+    Two ways in, the same plant, devices and faults:
+
+    * ``cycle(frames)``: one control cycle's frames (``(arbitration_id, data)`` or
+      ``(arbitration_id, data, is_remote)``, or ``drivers.protocols.base.Frame``); returns the
+      replies (``Out``) answered from the state at the start of the cycle, then simulates one
+      period with the commands received. Every protocol, the codec's bytes both ways.
+    * ``enable()`` once, then ``step(commands)``: joint-side ``JointCommand`` per joint in, one
+      ``JointState`` per joint out (the reply to this cycle's command, as ``MotorBus.cycle``
+      reports it), then one period simulated. MIT joints only. No bytes: the values pass
+      through the codec's quantisation (``mit.wire_command`` / ``mit.wire_reply``, equal to
+      decoding the frames) and the drivers' ``JointMap``, so a sweep sees what the host would.
+      Dropped replies (``drop``, ``silent`` faults) leave the joint's state stale
+      (``fresh=False``, the last values); ``delay`` needs ``cycle`` (a late frame is bus timing).
     """
 
     def __init__(self, cfg: Config, *, channel_map: dict[str, str] | None = None,
                  faults: Iterable[Fault | str] = (), truth_log=None) -> None:
         self.emulator = Emulator(cfg, channel_map=channel_map, lockstep=False, faults=faults,
                                  truth_log=truth_log)
+        self._maps: list[JointMap] | None = None
+        self._last: list[JointState] = []
 
     @property
     def t_s(self) -> float:
@@ -270,6 +277,68 @@ class Offline:
             remote = bool(f[2]) if len(f) > 2 else False
             out.extend(emu.handle(f[0], f[1], channel=channel, is_remote=remote))
         out.extend(emu.advance())
+        return out
+
+    # --- joint side, no bytes ---------------------------------------------------------------
+
+    def _joint_maps(self) -> list[JointMap]:
+        if self._maps is None:
+            emu = self.emulator
+            for d in emu.devices:
+                if d.protocol != "mit":
+                    raise ValueError(f"joint {d.joint!r} speaks {d.protocol}: Offline.step drives "
+                                     f"MIT joints only (use Offline.cycle with its frames)")
+            if emu.faults and emu.faults.has("delay"):
+                raise ValueError("fault 'delay' is bus timing: use Offline.cycle, not Offline.step")
+            self._maps = [JointMap(d.spec) for d in emu.devices]
+            nan = float("nan")
+            self._last = [JointState(nan, nan, nan, None, None, math.inf, False)
+                          for _ in emu.devices]
+        return self._maps
+
+    def _special(self, kind) -> None:
+        emu = self.emulator
+        for d in emu.devices:
+            emu.handle(d.spec.motor_id, kind.frame, channel=d.channel)
+
+    def enable(self) -> None:
+        """Enter motor mode on every motor (the frame each driver gets from ``MotorBus``)."""
+        self._joint_maps()
+        self._special(mit.Special.ENTER_MOTOR_MODE)
+
+    def disable(self) -> None:
+        """Exit motor mode on every motor."""
+        self._joint_maps()
+        self._special(mit.Special.EXIT_MOTOR_MODE)
+
+    def step(self, commands: Sequence[JointCommand]) -> list[JointState]:
+        """One control period: the commands (joint order) in, the replies' joint states out."""
+        maps = self._joint_maps()
+        emu = self.emulator
+        devs = emu.devices
+        if len(commands) != len(devs):
+            raise ValueError(f"Offline.step needs {len(devs)} commands (joints "
+                             f"{[d.joint for d in devs]}), got {len(commands)}")
+        t, faults, period = emu.t_s, emu.faults, emu.period_s
+        out = []
+        wire_command, wire_reply = mit.wire_command, mit.wire_reply
+        for i, (d, jm, c) in enumerate(zip(devs, maps, commands)):
+            r = d.ranges
+            d.command_in(t, *wire_command(*jm.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
+                                                       c.kd_Nm_s_per_rad, c.tau_ff_Nm), r))
+            if faults and faults.reply_fate(d.joint, t) is None:
+                emu.stats.dropped += 1
+                last = self._last[i]
+                out.append(JointState(last.q_rad, last.qdot_rad_s, last.tau_Nm, last.temperature_C,
+                                      last.error, last.age_s + period, False))
+                continue
+            q, qdot, tau = jm.to_joint(*wire_reply(*d.reading(), r))
+            out.append(JointState(q, qdot, tau, d.temperature_C, d.error, 0.0, True))
+        n = len(devs)
+        emu.stats.frames_in += n
+        emu.stats.replies_out += n - (sum(not s.fresh for s in out) if faults else 0)
+        self._last = out
+        emu.advance()
         return out
 
     def close(self) -> None:

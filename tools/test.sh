@@ -8,7 +8,8 @@
 #                 has CAN (created with tools/vcan/setup-vcan.sh when root), otherwise inside
 #                 user-mode Linux (tools/vcan/uml-run), booted once for the whole layer.
 #
-# Sets itself up on a fresh clone: creates .venv (pip install -e '.[test]') and, as root on
+# Sets itself up on a fresh clone: creates .venv (pip install -e '.[test]'), builds the emulator's
+# physics kernel (python -m sim_backend.kernel: g++, about a minute, once) and, as root on
 # Debian, apt-installs what the vcan layer needs (tools/vcan/install-deps.sh).
 #
 # Environment:
@@ -140,6 +141,10 @@ run_vcan_layer() {
 
 t_all=$(now)
 ensure_venv
+# the emulator's physics kernel (sim_backend/kernel.cpp): compiled once, cached; both layers
+# (and the UML guest, which sees this tree read-only) load the same library
+say "emulator physics kernel: $PY -m sim_backend.kernel"
+"$PY" -m sim_backend.kernel || die "the emulator's physics kernel did not build (message above)"
 bash tools/vcan/install-deps.sh >&2 || notes+=("can-utils missing: the cansend/candump tests will fail")
 for layer in $layers; do
     case "$layer" in

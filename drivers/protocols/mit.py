@@ -71,6 +71,8 @@ Public API::
     decode_command(data, ranges) -> MitCommand | Special      (server side)
     encode_reply(reply, ranges, dlc=8, layout="ak") -> bytes   (server side)
     decode_reply(data, ranges, layout="ak", arbitration_id=None) -> MitReply
+    wire_command(p, v, kp, kd, t, ranges) -> (p, v, kp, kd, t)  decode(pack(...)), no bytes
+    wire_reply(p, v, t, ranges) -> (p, v, t)        the decoded reply values, no bytes
     special_frame(kind) -> bytes;  is_special(data) -> Special | None
     class MitProtocol(Protocol)    adapter, registered as "mit"
 
@@ -302,6 +304,33 @@ def decode_command(data: bytes | bytearray, ranges: MitRanges,
     return MitCommand(_unquantise(p, s["p_des"]), _unquantise(v, s["v_des"]),
                       _unquantise(kpu, s["kp"]), _unquantise(kdu, s["kd"]),
                       _unquantise(t, s["t_ff"]))
+
+
+def wire_command(p_des_rad: float, v_des_rad_s: float, kp: float, kd: float, t_ff_Nm: float,
+                 ranges: MitRanges) -> tuple[float, float, float, float, float]:
+    """The values a driver decodes from ``pack_command(...)``, without the bytes (in-process
+    emulation): each field clamped to its range and quantised to its step."""
+    s = ranges._scale
+    sp, sv, skp, skd, st = s["p_des"], s["v_des"], s["kp"], s["kd"], s["t_ff"]
+    p = _quantise("p_des", p_des_rad, sp, None)
+    v = _quantise("v_des", v_des_rad_s, sv, None)
+    kpu = _quantise("kp", kp, skp, None)
+    kdu = _quantise("kd", kd, skd, None)
+    t = _quantise("t_ff", t_ff_Nm, st, None)
+    if p == 0xFFFF and v == 0xFFF and kpu == 0xFFF and kdu == 0xFFF and 0xFFB <= t <= 0xFFE:
+        t = 0xFFA  # as pack_command: never a special frame
+    return (p * sp[3] + sp[0], v * sv[3] + sv[0], kpu * skp[3] + skp[0], kdu * skd[3] + skd[0],
+            t * st[3] + st[0])
+
+
+def wire_reply(p_rad: float, v_rad_s: float, t_Nm: float,
+               ranges: MitRanges) -> tuple[float, float, float]:
+    """The (p, v, t) a host decodes from ``encode_reply`` of these values, without the bytes."""
+    s = ranges._scale
+    sp, sv, st = s["p_des"], s["v_des"], s["t_ff"]
+    return (_quantise("p", p_rad, sp, None) * sp[3] + sp[0],
+            _quantise("v", v_rad_s, sv, None) * sv[3] + sv[0],
+            _quantise("t", t_Nm, st, None) * st[3] + st[0])
 
 
 def _byte(name: str, x: float | None, lo: int, hi: int) -> int:

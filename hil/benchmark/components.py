@@ -73,11 +73,10 @@ def components(quick: bool = False) -> list[dict]:
     add("MIT reply decode", median_us(lambda: mit.decode_reply(reply, ranges), r), "us",
         "wire time of the frame at 1 Mbit/s", 111.0)
 
-    from sim_backend.plant import Plant
-    plant = Plant(cfg, hold=False)
-    tau = [-12.0, -345.0]
-    add("emulator physics step (aba + contact)", median_us(lambda: plant.step(tau), r), "us",
-        "physics_dt_s", cfg.emulator.physics_dt_s * 1e6)
+    from sim_backend.server import Emulator
+    emu = Emulator(cfg, lockstep=False)
+    add(f"emulated control period ({emu.substeps} physics steps: motors, contact, aba)",
+        median_us(emu.advance, r), "us", "control period", emu.period_s * 1e6)
     rows.append(offline_speed(cfg, quick))
     return rows
 

@@ -164,3 +164,56 @@ def test_offline_hop_takes_off_and_lands(leg_cfg):
         assert 100 < flight < 1500                     # and came down
         assert emu.plant.contact and abs(emu.plant.zdot) < 0.05
         assert all(d.error == 0 for d in emu.devices)
+
+
+def _decoded(specs, maps, out):
+    """Joint-side (q, qdot, tau) of reply frames, as the host decodes them."""
+    res = []
+    for s, m, o in zip(specs, maps, out):
+        r = mit.decode_reply(o.data, s.mit_ranges)
+        res.append(m.to_joint(r.p_rad, r.v_rad_s, r.t_Nm))
+    return res
+
+
+def test_offline_step_equals_the_frame_path_bit_for_bit(leg_cfg):
+    """Offline.step (no bytes) and Offline.cycle (the codec's frames) are the same emulator:
+    same command quantisation, same replies, same noise, same leg, for a whole stand-up."""
+    a, b = Offline(leg_cfg), Offline(leg_cfg)
+    a.enable()
+    for s in b.emulator.specs:                  # enter motor mode without simulating a period
+        b.emulator.handle(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame)
+    specs = b.emulator.specs
+    maps = [JointMap(s) for s in specs]
+    q0 = a.emulator.plant.q_joint
+    cmds = [JointCommand(q0[i] + 0.05 * (-1) ** i, 0.1, 3000.0, 80.0, 5.0) for i in range(2)]
+    frames = [(s.motor_id, mit.pack_command(*m.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
+                                                        c.kd_Nm_s_per_rad, c.tau_ff_Nm),
+                                            s.mit_ranges)[0]) for s, m, c in zip(specs, maps, cmds)]
+    for _ in range(800):
+        sa = a.step(cmds)
+        sb = _decoded(specs, maps, b.cycle(frames))
+        assert [(s.q_rad, s.qdot_rad_s, s.tau_Nm) for s in sa] == sb
+        assert all(s.fresh and s.age_s == 0.0 for s in sa)
+    assert not a.emulator.plant.held                              # the rig let go: a real run
+    assert a.emulator.plant.full_state()[0].tolist() == b.emulator.plant.full_state()[0].tolist()
+    assert a.emulator.stats.frames_in == b.emulator.stats.frames_in
+    assert a.emulator.stats.replies_out == b.emulator.stats.replies_out
+
+
+def test_offline_step_dropped_replies_are_stale_and_odrive_or_delay_refused(leg_cfg):
+    off = Offline(leg_cfg, faults=["drop=0.5"])
+    off.enable()
+    q0 = off.emulator.plant.q_joint
+    stale = 0
+    for _ in range(200):
+        states = off.step([JointCommand(q0[i], 0.0, 3000.0, 80.0, 0.0) for i in range(2)])
+        for s in states:
+            if not s.fresh:
+                stale += 1
+                assert s.age_s > 0.0
+    assert 100 < stale < 300                           # about half of 400
+    assert off.emulator.stats.dropped >= stale         # enable's replies may be dropped too
+    with pytest.raises(ValueError, match="needs 2 commands"):
+        off.step([JointCommand()])
+    with pytest.raises(ValueError, match="delay.*Offline.cycle"):
+        Offline(leg_cfg, faults=["delay=0.002"]).step([JointCommand(), JointCommand()])

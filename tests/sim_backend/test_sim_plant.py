@@ -140,3 +140,43 @@ def test_stand_has_no_body_and_no_gravity_torque(stand_cfgs):
         p.step([0.5])
     assert p.qdot_joint[0] == pytest.approx(0.5 / inertia * n * p.dt_s, rel=1e-9)
     assert math.isfinite(p.q_joint[0])
+
+
+def test_kernel_model_is_pinocchios_and_integrates_like_the_docstring(leg_cfg):
+    """The kernel rebuilds the active Pinocchio model joint by joint: its aba must be
+    pinocchio.aba's, and one torque step must be v += aba dt, q += v dt exactly."""
+    import pinocchio as pin
+
+    p = Plant(leg_cfg, hold=False)
+    m = p._model
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(-1.5, 1.5, m.nq)
+        q[p.leg.body_index] = 2.0                      # foot in the air: no ground force
+        v = rng.uniform(-2, 2, m.nv)
+        tau = rng.uniform(-50, 50, 2)
+        p.set_state(q[p.leg.body_index], [q[i] for i in p.leg.q_index], [v[i] for i in p.leg.q_index],
+                    zdot=v[p.leg.body_index])
+        x, xd = p.full_state()
+        full_tau = np.zeros(m.nv)
+        for k, i in enumerate(p.leg.q_index):
+            full_tau[i] = tau[k]
+        lo, hi = m.lowerPositionLimit, m.upperPositionLimit
+        if np.any(x < lo) or np.any(x > hi):
+            continue                                   # a hard stop would add torque
+        a = pin.aba(m, m.createData(), x, xd, full_tau)
+        p.step(list(tau), 1e-4)
+        x1, xd1 = p.full_state()
+        assert xd1 == pytest.approx(xd + a * 1e-4, rel=1e-12, abs=1e-12)
+        assert x1 == pytest.approx(x + xd1 * 1e-4, rel=1e-12, abs=1e-12)
+
+
+def test_kernel_refuses_a_joint_it_does_not_know():
+    import pinocchio as pin
+    from sim_backend import kernel
+
+    m = pin.Model()
+    m.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
+    with pytest.raises(kernel.KernelBuildError, match="ball.*JointModelSpherical"):
+        kernel.Kernel(m, None, np.zeros(4), np.zeros(3), np.zeros((0, len(kernel.motor_fields()))),
+                      np.zeros(3))
