@@ -24,11 +24,11 @@ Public API::
         mit_ranges=None, reply_dlc=8, reply_layout="ak", master_id=0, options={})
         motor_id is the MIT CAN id or the ODrive node_id; options holds
         protocol-specific extras (ODrive: torque_source, kt_Nm_per_A).
-    @dataclass(frozen) JointCommand(q_d_rad=0, qdot_d_rad_s=0, kp_Nm_per_rad=0,
-                                    kd_Nm_s_per_rad=0, tau_ff_Nm=0)
+    NamedTuple JointCommand(q_d_rad=0, qdot_d_rad_s=0, kp_Nm_per_rad=0,
+                            kd_Nm_s_per_rad=0, tau_ff_Nm=0)
         JointCommand.damping(kd) / JointCommand.torque(tau) helpers
-    @dataclass(frozen) JointState(q_rad, qdot_rad_s, tau_Nm, temperature_C, error,
-                                  age_s, fresh)
+    NamedTuple JointState(q_rad, qdot_rad_s, tau_Nm, temperature_C, error,
+                          age_s, fresh)
         fresh: a reply arrived in this cycle; age_s: since the last reply
         (inf, and NaN values, before the first one)
     class JointMap(spec)           precomputed conversion for one motor
@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 from drivers.protocols.mit import MitCommand, MitRanges
 
@@ -120,10 +120,12 @@ class MotorSpec:
             raise ValueError(f"MotorSpec {self.joint!r}: motor_id must be an 11-bit id")
 
 
-@dataclass(frozen=True, slots=True)
-class JointCommand:
+class JointCommand(NamedTuple):
     """One joint command, joint side.  Maps onto one MIT frame (eq. 10):
-    tau = kp (q_d - q) + kd (qdot_d - qdot) + tau_ff, closed by the driver."""
+    tau = kp (q_d - q) + kd (qdot_d - qdot) + tau_ff, closed by the driver.
+
+    A NamedTuple (immutable, built in 0.3 us against a frozen dataclass's 0.7: one per joint
+    per tick)."""
 
     q_d_rad: float = 0.0
     qdot_d_rad_s: float = 0.0
@@ -140,9 +142,9 @@ class JointCommand:
         return cls(0.0, 0.0, 0.0, 0.0, tau_ff_Nm)
 
 
-@dataclass(frozen=True, slots=True)
-class JointState:
-    """One joint's measured state, joint side, as of the end of a cycle."""
+class JointState(NamedTuple):
+    """One joint's measured state, joint side, as of the end of a cycle (a NamedTuple, as
+    ``JointCommand``)."""
 
     q_rad: float
     qdot_rad_s: float

@@ -60,18 +60,21 @@ def _prefix() -> Path:
                            f"them in cmeel.prefix/include): reinstall pin")
 
 
-def _cache_dir() -> Path:
+def _cache_dirs() -> list[Path]:
+    """Where the library may be, in order: $HIL_KERNEL_DIR, sim_backend/_build, ~/.cache/hil."""
     env = os.environ.get("HIL_KERNEL_DIR")
     if env:
-        return Path(env)
-    local = Path(__file__).with_name("_build")
+        return [Path(env)]
+    return [Path(__file__).with_name("_build"),
+            Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "hil"]
+
+
+def _writable(d: Path) -> bool:
     try:
-        local.mkdir(exist_ok=True)
-        if os.access(local, os.W_OK):
-            return local
+        d.mkdir(parents=True, exist_ok=True)
     except OSError:
-        pass
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "hil"
+        return False
+    return os.access(d, os.W_OK)
 
 
 def _command(out: Path) -> list[str]:
@@ -88,10 +91,20 @@ def _command(out: Path) -> list[str]:
 
 
 def library_path() -> Path:
-    """The cached library for this source and this Pinocchio (not necessarily built yet)."""
+    """The library for this source and this Pinocchio: where it is built already (a read-only
+    tree that holds it is fine, e.g. inside the UML guest), else where it can be built."""
     h = hashlib.sha256(SOURCE.read_bytes())
     h.update(f"{pin.__version__}|{FLAGS}|{DEFINES}|{_prefix()}|{os.environ.get('CXX', '')}".encode())
-    return _cache_dir() / f"hil_kernel-{h.hexdigest()[:16]}.so"
+    name = f"hil_kernel-{h.hexdigest()[:16]}.so"
+    dirs = _cache_dirs()
+    for d in dirs:
+        if (d / name).is_file():
+            return d / name
+    for d in dirs:
+        if _writable(d):
+            return d / name
+    raise KernelBuildError(f"no writable directory for the physics kernel among "
+                           f"{', '.join(map(str, dirs))} (set HIL_KERNEL_DIR)")
 
 
 def build(verbose: bool = True) -> Path:
@@ -106,18 +119,21 @@ def build(verbose: bool = True) -> Path:
             return lib
         fd, tmp = tempfile.mkstemp(dir=lib.parent, suffix=".so.tmp")
         os.close(fd)
-        cmd = _command(Path(tmp))
-        if verbose:
-            print(f"hil: compiling the emulator's physics kernel against Pinocchio {pin.__version__} "
-                  f"(once, about a minute) -> {lib}", file=sys.stderr, flush=True)
-        t0 = time.monotonic()
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        if r.returncode != 0:
-            os.unlink(tmp)
-            tail = "\n".join(r.stderr.strip().splitlines()[-15:])
-            raise KernelBuildError(f"compiling {SOURCE.name} failed ({shlex.join(cmd)}):\n{tail}")
-        os.replace(tmp, lib)
-        log.info("kernel built in %.0f s: %s", time.monotonic() - t0, lib)
+        try:
+            cmd = _command(Path(tmp))
+            if verbose:
+                print(f"hil: compiling the emulator's physics kernel against Pinocchio "
+                      f"{pin.__version__} (once, about 100 s) -> {lib}", file=sys.stderr, flush=True)
+            t0 = time.monotonic()
+            r = subprocess.run(cmd, capture_output=True, text=True)
+            if r.returncode != 0:
+                tail = "\n".join(r.stderr.strip().splitlines()[-15:])
+                raise KernelBuildError(f"compiling {SOURCE.name} failed ({shlex.join(cmd)}):\n{tail}")
+            os.replace(tmp, lib)
+            log.info("kernel built in %.0f s: %s", time.monotonic() - t0, lib)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     return lib
 
 

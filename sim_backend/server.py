@@ -259,7 +259,8 @@ class Offline:
                  faults: Iterable[Fault | str] = (), truth_log=None) -> None:
         self.emulator = Emulator(cfg, channel_map=channel_map, lockstep=False, faults=faults,
                                  truth_log=truth_log)
-        self._maps: list[JointMap] | None = None
+        self._joints: list[tuple] | None = None
+        self._reply_faults = False
         self._last: list[JointState] = []
 
     @property
@@ -281,20 +282,23 @@ class Offline:
 
     # --- joint side, no bytes ---------------------------------------------------------------
 
-    def _joint_maps(self) -> list[JointMap]:
-        if self._maps is None:
+    def _joint_maps(self) -> list[tuple]:
+        """Per joint (device, JointMap, MitRanges), checked once."""
+        if self._joints is None:
             emu = self.emulator
             for d in emu.devices:
                 if d.protocol != "mit":
                     raise ValueError(f"joint {d.joint!r} speaks {d.protocol}: Offline.step drives "
                                      f"MIT joints only (use Offline.cycle with its frames)")
-            if emu.faults and emu.faults.has("delay"):
+            faults = emu.faults
+            if faults and faults.has("delay"):
                 raise ValueError("fault 'delay' is bus timing: use Offline.cycle, not Offline.step")
-            self._maps = [JointMap(d.spec) for d in emu.devices]
+            self._reply_faults = bool(faults) and (faults.has("drop") or faults.has("silent"))
+            self._joints = [(d, JointMap(d.spec), d.ranges) for d in emu.devices]
             nan = float("nan")
             self._last = [JointState(nan, nan, nan, None, None, math.inf, False)
                           for _ in emu.devices]
-        return self._maps
+        return self._joints
 
     def _special(self, kind) -> None:
         emu = self.emulator
@@ -313,30 +317,48 @@ class Offline:
 
     def step(self, commands: Sequence[JointCommand]) -> list[JointState]:
         """One control period: the commands (joint order) in, the replies' joint states out."""
-        maps = self._joint_maps()
+        joints = self._joints or self._joint_maps()
+        if len(commands) != len(joints):
+            raise ValueError(f"Offline.step needs {len(joints)} commands (joints "
+                             f"{[j[0].joint for j in joints]}), got {len(commands)}")
         emu = self.emulator
-        devs = emu.devices
-        if len(commands) != len(devs):
-            raise ValueError(f"Offline.step needs {len(devs)} commands (joints "
-                             f"{[d.joint for d in devs]}), got {len(commands)}")
-        t, faults, period = emu.t_s, emu.faults, emu.period_s
-        out = []
+        t = emu.t_s
         wire_command, wire_reply = mit.wire_command, mit.wire_reply
-        for i, (d, jm, c) in enumerate(zip(devs, maps, commands)):
-            r = d.ranges
-            d.command_in(t, *wire_command(*jm.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
-                                                       c.kd_Nm_s_per_rad, c.tau_ff_Nm), r))
-            if faults and faults.reply_fate(d.joint, t) is None:
-                emu.stats.dropped += 1
+        if self._reply_faults:
+            return self._step_with_faults(commands, joints, t)
+        out = []
+        for (d, jm, r), c in zip(joints, commands):
+            p, v, kp, kd, tff = wire_command(*jm.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
+                                                          c.kd_Nm_s_per_rad, c.tau_ff_Nm), r)
+            d.command_in(t, p, v, kp, kd, tff)
+            p, v, tq = d.reading()
+            q, qdot, tau = jm.to_joint(*wire_reply(p, v, tq, r))
+            out.append(JointState(q, qdot, tau, d.temperature_C, d.error, 0.0, True))
+        stats = emu.stats
+        stats.frames_in += len(out)
+        stats.replies_out += len(out)
+        self._last = out
+        emu.advance()
+        return out
+
+    def _step_with_faults(self, commands, joints, t: float) -> list[JointState]:
+        """``step`` where replies may be dropped: a dropped one leaves the joint's state stale."""
+        emu = self.emulator
+        faults, period, stats = emu.faults, emu.period_s, emu.stats
+        out = []
+        for i, ((d, jm, r), c) in enumerate(zip(joints, commands)):
+            d.command_in(t, *mit.wire_command(*jm.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
+                                                           c.kd_Nm_s_per_rad, c.tau_ff_Nm), r))
+            stats.frames_in += 1
+            if faults.reply_fate(d.joint, t) is None:
+                stats.dropped += 1
                 last = self._last[i]
                 out.append(JointState(last.q_rad, last.qdot_rad_s, last.tau_Nm, last.temperature_C,
                                       last.error, last.age_s + period, False))
                 continue
-            q, qdot, tau = jm.to_joint(*wire_reply(*d.reading(), r))
+            stats.replies_out += 1
+            q, qdot, tau = jm.to_joint(*mit.wire_reply(*d.reading(), r))
             out.append(JointState(q, qdot, tau, d.temperature_C, d.error, 0.0, True))
-        n = len(devs)
-        emu.stats.frames_in += n
-        emu.stats.replies_out += n - (sum(not s.fresh for s in out) if faults else 0)
         self._last = out
         emu.advance()
         return out
