@@ -143,6 +143,11 @@ t_all=$(now)
 ensure_venv
 # the emulator's physics kernel (sim_backend/kernel.cpp): compiled once, cached; both layers
 # (and the UML guest, which sees this tree read-only) load the same library
+if ! command -v "${CXX:-g++}" >/dev/null && [ "$is_root" = 1 ] && command -v apt-get >/dev/null; then
+    say "apt-get install g++ (the emulator's physics kernel is C++)"
+    DEBIAN_FRONTEND=noninteractive apt-get update -qq &&
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq g++ </dev/null || die "cannot install g++"
+fi
 say "emulator physics kernel: $PY -m sim_backend.kernel"
 "$PY" -m sim_backend.kernel || die "the emulator's physics kernel did not build (message above)"
 bash tools/vcan/install-deps.sh >&2 || notes+=("can-utils missing: the cansend/candump tests will fail")

@@ -93,5 +93,8 @@ def offline_speed(cfg, quick: bool) -> dict:
                   bus_kwargs={"bus_factory": SimBus.factory(emu)})
     wall = time.perf_counter() - t0
     emulated = res.summary["cycles"] / cfg.control.rate_Hz
-    return {"component": "offline emulated hop (controller + emulator, no bus)", "value": emulated / wall,
-            "unit": "x real time", "reference": "target >= 50x", "reference_value": 50.0}
+    return {"component": "offline emulated hop (the whole hil.run loop: MotorBus on SimBus, codec, "
+                         "Kalman, hop controller, telemetry)", "value": emulated / wall,
+            "unit": "x real time", "reference": "the emulator alone, Offline.step + joint PD "
+                                                "(bench/bench_emulator.py): target >= 50x",
+            "reference_value": 50.0}
