@@ -257,7 +257,21 @@ static void motor_step(Kernel& k, double dt) {
   }
 }
 
-// n substeps with the bound motors driving the joints.
+// A state that is not finite any more (a diverged integration, a NaN torque) stops the run
+// with a message naming the coordinate, instead of NaN replies on the bus.
+static bool finite_state(const Kernel& k, int substep) {
+  for (int i = 0; i < k.model.nq; ++i) {
+    if (!std::isfinite(k.q[i]) || (i < k.model.nv && !std::isfinite(k.v[i]))) {
+      g_error = "the emulated state is not finite after substep " + std::to_string(substep + 1)
+                + ": q[" + std::to_string(i) + "] = " + std::to_string(k.q[i]) + ", v["
+                + std::to_string(i) + "] = " + std::to_string(k.v[i]);
+      return false;
+    }
+  }
+  return true;
+}
+
+// n substeps with the bound motors driving the joints. 0, or -1 with hk_last_error().
 int hk_run(void* h, int n, double dt) {
   auto* k = static_cast<Kernel*>(h);
   try {
@@ -265,6 +279,7 @@ int hk_run(void* h, int n, double dt) {
       k->tau.setZero();
       motor_step(*k, dt);
       plant_step(*k, dt);
+      if (!finite_state(*k, s)) return -1;
     }
     for (int m = 0; m < k->n_motors; ++m) {   // the devices see the state at the period's end
       double* r = k->motors + (size_t)m * N_MOTOR_FIELDS;
@@ -284,7 +299,7 @@ int hk_step_torque(void* h, const double* tau, double dt) {
   try {
     for (int i = 0; i < k->model.nv; ++i) k->tau[i] = tau[i];
     plant_step(*k, dt);
-    return 0;
+    return finite_state(*k, 0) ? 0 : -1;
   } catch (const std::exception& e) {
     g_error = e.what();
     return -1;

@@ -51,6 +51,10 @@ class KernelBuildError(RuntimeError):
     """The kernel could not be compiled or loaded (the message says what to install)."""
 
 
+class PlantDiverged(RuntimeError):
+    """The emulated state stopped being finite (the message names the coordinate)."""
+
+
 def _prefix() -> Path:
     """The cmeel prefix that holds Pinocchio's headers and libraries."""
     for p in Path(pin.__file__).resolve().parents:
@@ -232,7 +236,8 @@ class Kernel:
 
     def _call(self, rc: int) -> None:
         if rc != 0:
-            raise RuntimeError(f"physics kernel: {self._lib.hk_last_error().decode()}")
+            msg = self._lib.hk_last_error().decode()
+            raise (PlantDiverged if "not finite" in msg else RuntimeError)(f"physics kernel: {msg}")
 
     def set_contact(self, k: float, c: float, mu: float, b: float, vector_space: bool) -> None:
         self._lib.hk_set_contact(self._h, k, c, mu, b, int(vector_space))

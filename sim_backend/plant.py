@@ -253,7 +253,10 @@ class Plant:
 
     def run(self, n: int, dt_s: float) -> None:
         """``n`` physics steps of ``dt_s`` with the motor table's devices driving the joints."""
-        self._kernel.run(n, dt_s)
+        try:
+            self._kernel.run(n, dt_s)
+        except kernel.PlantDiverged as e:
+            raise kernel.PlantDiverged(f"{e} (emulated t = {self.t_s:.4f} s)") from None
         self.t_s += n * dt_s
 
     def step(self, tau_joint, dt_s: float | None = None) -> None:
@@ -263,7 +266,10 @@ class Plant:
         tau[:] = 0.0
         for k, i in enumerate(self._jidx):
             tau[i] = tau_joint[k]
-        self._kernel.step_torque(tau, dt)
+        try:
+            self._kernel.step_torque(tau, dt)
+        except kernel.PlantDiverged as e:
+            raise kernel.PlantDiverged(f"{e} (emulated t = {self.t_s:.4f} s)") from None
         self.t_s += dt
 
 

@@ -203,3 +203,12 @@ def test_kernel_library_already_built_is_found_before_a_writable_dir(tmp_path, m
     assert kernel.library_path().parent == empty
     (built / name).write_bytes(b"")
     assert kernel.library_path() == built / name
+
+
+def test_a_state_that_is_not_finite_stops_the_step_with_its_name(leg_cfg):
+    from sim_backend.kernel import PlantDiverged
+
+    p = Plant(leg_cfg, hold=False)
+    p.step([0.0, 0.0])
+    with pytest.raises(PlantDiverged, match=r"not finite after substep 1: q\[\d\] = .*emulated t = 0\.0002 s"):
+        p.step([float("nan"), 0.0])
