@@ -115,6 +115,9 @@ class Plant:
         self.motor_table = np.zeros((self.n_joints, len(self.fields)))
         self._kernels: dict[bool, kernel.Kernel] = {}
         self._select()
+        if self.held:   # the free leg's kernel now: release() comes mid-run, in real time
+            self._kernels[False] = self._make_kernel(self._free, self._stops_free, self._x, self._xdot)
+            self._kernel.bind(self._q, self._v, self.motor_table, self._out)
 
     # --- set-up ------------------------------------------------------------------------------
 
@@ -150,16 +153,19 @@ class Plant:
         self._foot = self._model.getFrameId(self.cfg.robot.foot_frame) if self.has_foot else None
         k = self._kernels.get(self.held)
         if k is None:
-            k = kernel.Kernel(self._model, self._foot, self._q, self._v, self.motor_table, self._out)
-            k.set_contact(self._k_ground, self._c_ground, self._mu, self._b_ground,
-                          all(j.nq == j.nv and j.shortname() in _VECTOR_JOINTS
-                              for j in self._model.joints[1:]))
-            k.set_stops([(s.index, s.lo, s.hi, s.k, s.c) for s in self._stops])
-            self._kernels[self.held] = k
+            k = self._kernels[self.held] = self._make_kernel(self._model, self._stops, self._q, self._v)
         else:
             k.bind(self._q, self._v, self.motor_table, self._out)
         self._kernel = k
         self.motor_table[:, self.fields["v_index"]] = self._jidx
+
+    def _make_kernel(self, model: pin.Model, stops, q: np.ndarray, v: np.ndarray) -> kernel.Kernel:
+        foot = model.getFrameId(self.cfg.robot.foot_frame) if self.has_foot else None
+        k = kernel.Kernel(model, foot, q, v, self.motor_table, self._out)
+        k.set_contact(self._k_ground, self._c_ground, self._mu, self._b_ground,
+                      all(j.nq == j.nv and j.shortname() in _VECTOR_JOINTS for j in model.joints[1:]))
+        k.set_stops([(s.index, s.lo, s.hi, s.k, s.c) for s in stops])
+        return k
 
     def release(self) -> None:
         """The rig lets go of the body (for good)."""
