@@ -41,7 +41,6 @@ from hil.config import Config
 from hil.model import LegModel, load_model
 from sim_backend import kernel
 
-_LWA = pin.LOCAL_WORLD_ALIGNED
 _VECTOR_JOINTS = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelRX", "JointModelRY",
                   "JointModelRZ", "JointModelPrismaticUnaligned", "JointModelRevoluteUnaligned"}
 
