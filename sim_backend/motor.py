@@ -124,19 +124,18 @@ class Device:
         self._p_at_q0 = b
         self._v_per_qdot = jm.to_motor(0.0, 1.0, 0.0, 0.0, 0.0)[1]
         self._tau_per_t = jm.to_joint(0.0, 0.0, 1.0)[2]
-        self.t_peak_Nm = float(actuator.peak_torque_Nm)
         self.kt_out_Nm_per_A = float(actuator.torque_constant_Nm_per_A * actuator.internal_gear_ratio)
         self.p_step_rad = TWO_PI / (2 ** em.encoder_bits * actuator.internal_gear_ratio)
         self._inv_step = 1.0 / self.p_step_rad
         lag = float(em.current_lag_s)
-        self._alpha = 1.0 if lag <= 0.0 else 1.0 - math.exp(-physics_dt_s / lag)
-        self._fc, self._b = float(em.gear_friction_Nm), float(em.gear_viscous_Nm_s_per_rad)
-        self._inv_veps = 1.0 / float(em.friction_v_eps_rad_s)
+        # the kernel's constants; the torque limit, lag and friction live only in the row
         for name, value in (("p_per_q", self._p_per_q), ("p_at_q0", self._p_at_q0),
                             ("v_per_qdot", self._v_per_qdot), ("tau_per_t", self._tau_per_t),
                             ("inv_step", self._inv_step), ("p_step", self.p_step_rad),
-                            ("t_peak", self.t_peak_Nm), ("alpha", self._alpha), ("fc", self._fc),
-                            ("b", self._b), ("inv_veps", self._inv_veps)):
+                            ("t_peak", float(actuator.peak_torque_Nm)),
+                            ("alpha", 1.0 if lag <= 0.0 else 1.0 - math.exp(-physics_dt_s / lag)),
+                            ("fc", float(em.gear_friction_Nm)), ("b", float(em.gear_viscous_Nm_s_per_rad)),
+                            ("inv_veps", 1.0 / float(em.friction_v_eps_rad_s))):
             row[fields[name]] = value
         self._t_oc = float(em.max_current_A) * self.kt_out_Nm_per_A   # over-current torque
         self._ambient_C = float(em.ambient_C)
@@ -313,9 +312,7 @@ class MitDevice(Device):
         except FrameError:
             self.malformed += 1
             return []
-        self.frames += 1
-        self.last_frame_t_s = t_s
-        self.timed_out = False
+        self._heard(t_s)
         if cmd is Special.ENTER_MOTOR_MODE:
             if self.error and self.forced_error is None and self.temperature_C <= self._t_max_C:
                 self.error = 0
@@ -330,18 +327,21 @@ class MitDevice(Device):
                 self.error = 0
         else:
             self.store(cmd.p_des_rad, cmd.v_des_rad_s, cmd.kp, cmd.kd, cmd.t_ff_Nm)
-            return [self.reply()]
         if not self.motor_mode or self.error:
             self.t_em_Nm = 0.0
         self.sync_mode()
         return [self.reply()]
 
-    def command_in(self, t_s: float, p_des: float, v_des: float, kp: float, kd: float,
-                   t_ff: float) -> None:
-        """A command frame's decoded values arrived at ``t_s`` (counted, feeds the timeout)."""
+    def _heard(self, t_s: float) -> None:
+        """A well-formed frame arrived at ``t_s``: counted, and it feeds the timeout."""
         self.frames += 1
         self.last_frame_t_s = t_s
         self.timed_out = False
+
+    def command_in(self, t_s: float, p_des: float, v_des: float, kp: float, kd: float,
+                   t_ff: float) -> None:
+        """A command frame's decoded values arrived at ``t_s`` (``receive`` without the bytes)."""
+        self._heard(t_s)
         self.store(p_des, v_des, kp, kd, t_ff)
 
     def store(self, p_des: float, v_des: float, kp: float, kd: float, t_ff: float) -> None:

@@ -322,43 +322,22 @@ class Offline:
             raise ValueError(f"Offline.step needs {len(joints)} commands (joints "
                              f"{[j[0].joint for j in joints]}), got {len(commands)}")
         emu = self.emulator
-        t = emu.t_s
+        t, stats = emu.t_s, emu.stats
+        faults = emu.faults if self._reply_faults else None
         wire_command, wire_reply = mit.wire_command, mit.wire_reply
-        if self._reply_faults:
-            return self._step_with_faults(commands, joints, t)
-        out = []
-        for (d, jm, r), c in zip(joints, commands):
-            p, v, kp, kd, tff = wire_command(*jm.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
-                                                          c.kd_Nm_s_per_rad, c.tau_ff_Nm), r)
-            d.command_in(t, p, v, kp, kd, tff)
-            p, v, tq = d.reading()
-            q, qdot, tau = jm.to_joint(*wire_reply(p, v, tq, r))
-            out.append(JointState(q, qdot, tau, d.temperature_C, d.error, 0.0, True))
-        stats = emu.stats
-        stats.frames_in += len(out)
-        stats.replies_out += len(out)
-        self._last = out
-        emu.advance()
-        return out
-
-    def _step_with_faults(self, commands, joints, t: float) -> list[JointState]:
-        """``step`` where replies may be dropped: a dropped one leaves the joint's state stale."""
-        emu = self.emulator
-        faults, period, stats = emu.faults, emu.period_s, emu.stats
         out = []
         for i, ((d, jm, r), c) in enumerate(zip(joints, commands)):
-            d.command_in(t, *mit.wire_command(*jm.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
-                                                           c.kd_Nm_s_per_rad, c.tau_ff_Nm), r))
-            stats.frames_in += 1
-            if faults.reply_fate(d.joint, t) is None:
+            d.command_in(t, *wire_command(*jm.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
+                                                       c.kd_Nm_s_per_rad, c.tau_ff_Nm), r))
+            if faults is not None and faults.reply_fate(d.joint, t) is None:
                 stats.dropped += 1
                 last = self._last[i]
-                out.append(JointState(last.q_rad, last.qdot_rad_s, last.tau_Nm, last.temperature_C,
-                                      last.error, last.age_s + period, False))
+                out.append(last._replace(age_s=last.age_s + emu.period_s, fresh=False))
                 continue
             stats.replies_out += 1
-            q, qdot, tau = jm.to_joint(*mit.wire_reply(*d.reading(), r))
+            q, qdot, tau = jm.to_joint(*wire_reply(*d.reading(), r))
             out.append(JointState(q, qdot, tau, d.temperature_C, d.error, 0.0, True))
+        stats.frames_in += len(out)
         self._last = out
         emu.advance()
         return out
