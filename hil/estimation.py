@@ -101,6 +101,14 @@ class TorqueKalman:
         return kf.x.ravel().copy()
 
 
+def measured(states, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """q_a, qdot_a, tau_meas and fresh of one cycle's ``JointState``s, as arrays (n joints)."""
+    return (np.fromiter((s.q_rad for s in states), float, n),
+            np.fromiter((s.qdot_rad_s for s in states), float, n),
+            np.fromiter((s.tau_Nm for s in states), float, n),
+            np.fromiter((s.fresh for s in states), bool, n))
+
+
 def driver_law_torque(q_d, qdot_d, tau_ff, kp, kd, q_a, qdot_a) -> np.ndarray:
     """The MIT driver law on the last command, evaluated at the measured state."""
     return kp * (q_d - q_a) + kd * (qdot_d - qdot_a) + tau_ff

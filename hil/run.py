@@ -50,7 +50,7 @@ from drivers.motor import JointCommand
 from drivers.safety import SafetyConfig
 from hil.config import G, Config
 from hil.control import LegCommand, LegData
-from hil.estimation import driver_law_torque, kalman_from_config
+from hil.estimation import driver_law_torque, kalman_from_config, measured
 from hil.hop import HopController, HopFault, controller_from_config
 from hil.loop import Clock, gc_paused, percentiles, realtime_setup
 from hil.model import load_model
@@ -219,10 +219,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             states = bus.cycle(cmds, timeout)
                             in_force, last = last, sent
                         clock.io_done()
-                        q_a = np.fromiter((s.q_rad for s in states), float, n)
-                        qdot_a = np.fromiter((s.qdot_rad_s for s in states), float, n)
-                        tau_meas = np.fromiter((s.tau_Nm for s in states), float, n)
-                        fresh = np.fromiter((s.fresh for s in states), bool, n)
+                        q_a, qdot_a, tau_meas, fresh = measured(states, n)
                         if link_monitor and cmds is not None:
                             links.update(fresh)
                         tau_model = driver_law_torque(*in_force, q_a, qdot_a)

@@ -24,7 +24,7 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
     from drivers.bus import MotorBus
     from drivers.motor import JointCommand
     from drivers.safety import SafetyConfig
-    from hil.estimation import driver_law_torque, kalman_from_config
+    from hil.estimation import driver_law_torque, kalman_from_config, measured
     from hil.loop import Clock, gc_paused, percentiles
 
     period = 1.0 / cfg.control.rate_Hz
@@ -52,10 +52,7 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
                         states = bus.cycle(cmds, cfg.control.reply_timeout_s)
                         in_force, last = last, sent
                     clock.io_done()
-                    q = np.fromiter((s.q_rad for s in states), float, n)
-                    qdot = np.fromiter((s.qdot_rad_s for s in states), float, n)
-                    tau = np.fromiter((s.tau_Nm for s in states), float, n)
-                    fresh = np.fromiter((s.fresh for s in states), bool, n)
+                    q, qdot, tau, fresh = measured(states, n)
                     kf.step(driver_law_torque(*in_force, q, qdot), tau, fresh)
                     w = 2 * math.pi * 0.5
                     q_d = q0 + 0.5 * math.sin(w * t)
