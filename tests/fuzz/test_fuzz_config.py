@@ -28,7 +28,6 @@ EXAMPLES = int(os.environ.get("HIL_FUZZ_CONFIGS", "300"))
 VALUES = ('"text"', '""', "[]", "[1, 2]", '["a"]', "true", "false", "{ a = 1 }", "1979-05-27", "nan", "inf", "-inf",
           "1e308", "-1", "0", "0.0", "-0.0", "99999999999999999999", "1.5", "7", '"leg.urdf"', '"../nope.urdf"',
           '"hil-ref-150/v1"', '"auto"', "[[1]]", "0x10", "+inf")
-KNOWN: dict[str, int] = {}   # known findings met by the fuzz (each pinned by an xfail test below)
 KV = re.compile(r"^(\s*)([A-Za-z0-9_\"./-]+)(\s*=\s*)(.*)$")
 
 
@@ -92,13 +91,7 @@ def load_or_reject(path, which: str) -> None:
     from hil.model import load_model
     from sim_backend.server import Emulator
 
-    try:
-        specs = cfg.motor_specs()
-    except ValueError as e:
-        if "must be a finite number" in str(e):
-            KNOWN["non-finite number loaded"] = KNOWN.get("non-finite number loaded", 0) + 1
-            return  # the known loader gap: test_non_finite_numbers_are_rejected_on_load
-        raise
+    specs = cfg.motor_specs()
     assert len(specs) == len(cfg.joints)
     model = load_model(cfg)
     try:
@@ -145,9 +138,6 @@ def test_non_finite_numbers_are_rejected_on_load(workdir, file, old, new):
     text = (CONFIG_DIR / file).read_text()
     assert old in text
     (workdir / file).write_text(text.replace(old, new))
-    try:
-        cfg = load_config(workdir / "leg.toml")
-    except ConfigError as e:
-        assert one_line(e) and old.split(" =")[0] in str(e)
-        return
-    cfg.motor_specs()   # a config that loads must give motor specs
+    with pytest.raises(ConfigError) as e:
+        load_config(workdir / "leg.toml")
+    assert one_line(e.value) and file in str(e.value) and old.split(" =")[0] in str(e.value), str(e.value)
