@@ -48,22 +48,29 @@ Public API::
         bus_stats -> dict[str, BusStats] live counters per channel
         last_states -> list[JointState]
         faults -> list[SafetyFault]     every fault raised so far
-        close()                  damping (held safety.damp_hold_s) then disable
-                                 for every motor on every bus (once this bus
-                                 has enabled or damped any motor: a bus that
-                                 only read sends nothing), then shut the
-                                 buses.  Tries every bus even if one fails;
-                                 never raises; safe to call twice.  Errors
+        close()                  the safe stop, then shut the buses (below).
+                                 Never raises; safe to call twice.  Errors
                                  seen while stopping: ``close_errors``.
+        stop_report -> StopReport | None   what the safe stop reached (None
+                                 before close)
         __enter__/__exit__       context manager; with handle_signals (main
                                  thread only) SIGTERM raises Terminated and
                                  SIGINT KeyboardInterrupt inside the block.
+    @dataclass StopReport: sent (False: this bus never enabled or damped a
+        motor, so it sent nothing), hold_s, held_s, cut_short_by (the signal
+        that ended the hold early, or None), joints: dict[str, JointStop];
+        not_acknowledged -> list[str], ok -> bool, message() -> str | None,
+        as_dict() -> dict (JSON)
+    @dataclass JointStop: joint, channel, motor_id, damped_ack, disabled_ack,
+        damping_sent, disable_sent, send_errors
     @dataclass MotorStats: replies, missing, consecutive_missing, late,
         malformed, clamped: dict[field, count], last_frame_error
         (clamped fields: joint limits "q_d", "qdot_d", "kp", "kd", "tau_ff";
         wire ranges "wire.<field>", e.g. "wire.t_ff")
     @dataclass BusStats: channel, unknown_id, error_frames, send_errors,
         recv_errors, unrouted_malformed, passive_states, last_error
+        (passive_states: error frames saying error-passive, and cycles in which
+        the interface reports BusState.PASSIVE where python-can gives one)
     describe_error_frame(msg) -> str
     add_bus_arguments(parser, default_interface="socketcan")
         -i/--interface, -c/--channel [NAME=]CHANNEL (repeatable), -b/--bitrate
@@ -82,6 +89,27 @@ cycle ends is fresh; one found when the next cycle starts (drained before
 sending) is counted ``late`` and still updates the state (not fresh).  A
 motor without a reply in a cycle counts ``missing``; ``watchdog_cycles``
 consecutive misses raise WatchdogFault once.
+
+Error frames: bus-off (class CAN_ERR_BUSOFF) is always a BusFault naming the
+channel; with ``safety.error_frames_fatal`` (the default) any error frame is.
+SocketCAN reports the controller's state only this way (python-can's
+``bus.state`` is not implemented there).
+
+The safe stop (``close()``, every way out of the ``with`` block), once this
+bus has enabled or damped any motor (a bus that only read sends nothing):
+
+1. damping (kp = 0, kd = damping_kd, t_ff = 0) to every motor at once, re-sent
+   every ``safety.damp_resend_s`` for ``safety.damp_hold_s`` while the replies
+   are collected; a send that fails is counted for that motor and retried
+   (the other motors keep getting theirs);
+2. disable to every motor, re-sent (up to ``safety.stop_attempts`` times) to a
+   motor that has not confirmed it, for at most ``safety.stop_ack_timeout_s``.
+
+A motor has acknowledged damping / disable when a frame from it received
+after ours says so (``Protocol.confirms``: MIT drivers answer every frame;
+ODrive's heartbeat tells its axis state).  A further SIGINT / SIGTERM during
+the hold ends it early and goes straight to the disable; the signal is
+delivered again once the stop is done.
 """
 
 from __future__ import annotations
@@ -89,9 +117,10 @@ from __future__ import annotations
 import atexit
 import logging
 import math
+import signal
 import time
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import Any, Callable, Iterable, Sequence
 
@@ -107,6 +136,8 @@ from drivers.safety import SafetyConfig, clamp_command, shutdown_signals, signal
 log = logging.getLogger(__name__)
 _monotonic = time.monotonic
 _NAN = math.nan
+_STOP_RETRY_S = 0.001   # the safe stop: a failed send is tried again this soon
+_STOP_WAIT_S = 0.005    # ... and checks for a further signal at least this often
 
 
 class Mode(str, Enum):
@@ -138,10 +169,68 @@ class BusStats:
     last_error: str | None = None
 
 
+@dataclass(slots=True)
+class JointStop:
+    """One motor's safe stop: what was sent, what its replies confirmed."""
+
+    joint: str
+    channel: str
+    motor_id: int
+    damped_ack: bool = False
+    disabled_ack: bool = False
+    damping_sent: int = 0      # times its damping frames went out
+    disable_sent: int = 0
+    send_errors: int = 0
+
+    @property
+    def acknowledged(self) -> bool:
+        return self.damped_ack and self.disabled_ack
+
+    def describe(self) -> str:
+        missing = [k for k, ok in (("damping", self.damped_ack), ("disable", self.disabled_ack))
+                   if not ok]
+        errors = f", {self.send_errors} sends failed" if self.send_errors else ""
+        return (f"{self.joint} (ID {self.motor_id} on {self.channel}): no "
+                f"{' or '.join(missing)} acknowledged{errors}")
+
+
+@dataclass
+class StopReport:
+    """What ``MotorBus.close`` reached.  ``held_s``: from the first damping frame to the first
+    disable frame."""
+
+    sent: bool
+    hold_s: float
+    joints: dict[str, JointStop]
+    held_s: float = 0.0
+    cut_short_by: str | None = None
+
+    @property
+    def not_acknowledged(self) -> list[str]:
+        if not self.sent:
+            return []
+        return [j for j, s in self.joints.items() if not s.acknowledged]
+
+    @property
+    def ok(self) -> bool:
+        return not self.not_acknowledged
+
+    def message(self) -> str | None:
+        """One line naming every motor that did not acknowledge (None: all did)."""
+        bad = [self.joints[j].describe() for j in self.not_acknowledged]
+        return "; ".join(bad) if bad else None
+
+    def as_dict(self) -> dict:
+        return {"sent": self.sent, "hold_s": self.hold_s, "held_s": self.held_s,
+                "cut_short_by": self.cut_short_by,
+                "joints": {j: asdict(s) for j, s in self.joints.items()},
+                "not_acknowledged": self.not_acknowledged, "message": self.message()}
+
+
 class _Motor:
     __slots__ = ("index", "spec", "joint", "adapter", "jmap", "limits", "stats", "mode",
                  "reading", "t_reply", "awaiting", "fresh", "grace", "out", "last_frames",
-                 "kd_damp", "bus")
+                 "kd_damp", "bus", "ack", "stop", "next_send", "sends_left")
 
     def __init__(self, index: int, spec: MotorSpec) -> None:
         self.index = index
@@ -162,6 +251,12 @@ class _Motor:
         kd = min(spec.damping_kd_Nm_s_per_rad, spec.limits.kd_max_Nm_s_per_rad)
         self.kd_damp = self.jmap.kd_to_motor(kd)
         self.bus: _Bus | None = None
+        # the safe stop: the kind of frame awaiting its confirmation, the motor's report, when
+        # its frames go out next and how many disable sends it has left
+        self.ack: str | None = None
+        self.stop = JointStop(spec.joint, spec.channel, int(spec.motor_id))
+        self.next_send = 0.0
+        self.sends_left = 0
 
     def mode_frames(self) -> list[Frame]:
         if self.mode is Mode.DAMPING:
@@ -172,7 +267,7 @@ class _Motor:
 
 
 class _Bus:
-    __slots__ = ("channel", "bus", "motors", "routes", "stats", "error", "dead")
+    __slots__ = ("channel", "bus", "motors", "routes", "stats", "error", "bus_off", "rx_dead")
 
     def __init__(self, channel: str) -> None:
         self.channel = channel
@@ -180,10 +275,13 @@ class _Bus:
         self.motors: list[_Motor] = []
         self.routes: dict[int, Any] = {}
         self.stats = BusStats(channel)
-        self.error: str | None = None
-        self.dead = False
+        self.error: str | None = None      # the last error frame since the last cycle
+        self.bus_off: str | None = None    # ... if one of them said bus-off
+        self.rx_dead = False               # the safe stop: its receive failed, stop waiting on it
 
 
+CAN_ERR_CRTL, CAN_ERR_BUSOFF = 0x004, 0x040           # linux/can/error.h: class bits
+CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20                     # data[1]: RX / TX error-passive
 _ERR_CLASSES = (
     (0x001, "TX timeout"), (0x002, "lost arbitration"), (0x004, "controller problem"),
     (0x008, "protocol violation"), (0x010, "transceiver status"), (0x020, "no ACK"),
@@ -259,6 +357,8 @@ class MotorBus:
         self.faults: list[SafetyFault] = []
         self.close_errors: list[str] = []
         self._engaged = False   # set once this bus sends motor-mode or damping frames
+        self._stopping = False  # inside the safe stop: replies are acknowledgements, not late
+        self._stop_report: StopReport | None = None
         self.last_states: list[JointState] = []
         factory = bus_factory if bus_factory is not None else can.Bus
         use_filters = (interface == "socketcan") if kernel_filters == "auto" \
@@ -362,6 +462,10 @@ class MotorBus:
     @property
     def closed(self) -> bool:
         return self._closed
+
+    @property
+    def stop_report(self) -> StopReport | None:
+        return self._stop_report
 
     def _check_open(self) -> None:
         if self._closed:
@@ -486,8 +590,7 @@ class MotorBus:
     def _dispatch(self, b: _Bus, msg: can.Message) -> int:
         """Route one received frame; 1 if it completed an awaited reading."""
         if msg.is_error_frame:
-            b.stats.error_frames += 1
-            b.error = b.stats.last_error = describe_error_frame(msg)
+            self._error_frame(b, msg)
             return 0
         aid = msg.arbitration_id
         route = b.routes.get(aid)
@@ -510,6 +613,13 @@ class MotorBus:
             m.stats.malformed += 1
             m.stats.last_frame_error = str(e)
             return 0
+        ack = m.ack
+        if ack is not None and m.adapter.confirms(ack, aid, reading):
+            m.ack = None
+            if ack == "damping":
+                m.stop.damped_ack = True
+            else:
+                m.stop.disabled_ack = True
         if reading is None:
             return 0
         m.reading = reading
@@ -522,10 +632,21 @@ class MotorBus:
             return 1
         if m.grace > 0:
             m.grace -= 1
-        else:
+        elif not self._stopping:
             st.late += 1
             st.consecutive_missing = 0
         return 0
+
+    @staticmethod
+    def _error_frame(b: _Bus, msg: can.Message) -> None:
+        st = b.stats
+        st.error_frames += 1
+        b.error = st.last_error = describe_error_frame(msg)
+        cls, data = msg.arbitration_id, msg.data
+        if cls & CAN_ERR_BUSOFF:
+            b.bus_off = b.error
+        elif cls & CAN_ERR_CRTL and len(data) > 1 and data[1] & CAN_ERR_CRTL_PASSIVE:
+            st.passive_states += 1
 
     def _finish(self, required: bool, check: bool) -> list[JointState]:
         now = _monotonic()
@@ -569,9 +690,11 @@ class MotorBus:
         self.last_states = states
         for b in self._buses:
             if b.error is not None:
-                text, b.error = b.error, None
-                if self.safety.error_frames_fatal:
-                    faults.append(BusFault(text, b.channel))
+                text, off = b.error, b.bus_off
+                b.error = b.bus_off = None
+                if off is not None or self.safety.error_frames_fatal:
+                    faults.append(BusFault(f"bus-off ({off})" if off is not None else text,
+                                           b.channel))
                     damp.extend(m for m in b.motors if m.mode is Mode.ENABLED)
             try:
                 state = b.bus.state
@@ -603,8 +726,6 @@ class MotorBus:
         for m in motors:
             m.mode = Mode.DAMPING
             b = m.bus
-            if b.dead:
-                continue
             try:
                 for f in m.adapter.damping_frames(m.kd_damp):
                     b.bus.send(_to_message(f), self.safety.send_timeout_s)
@@ -717,14 +838,17 @@ class MotorBus:
 
     # -- the safe stop ------------------------------------------------------------
     def close(self) -> None:
-        """Damping then disable for every motor on every bus (if this bus ever enabled or damped
-        one); then shut down."""
+        """The safe stop (see the module doc), then shut the buses.  Never raises."""
         if self._closed:
             return
-        self._closed = True
-        _open_buses.discard(self)
-        with signals_deferred():
-            self._safe_stop()
+        # Defer the signals first: a signal before this line leaves the bus open (closed
+        # later: atexit, __del__, the caller); after it, it can only shorten the hold.
+        with signals_deferred() as pending:
+            if self._closed:
+                return
+            self._closed = True
+            _open_buses.discard(self)
+            self._safe_stop(pending)
             for b in self._buses:
                 try:
                     b.bus.shutdown()
@@ -733,40 +857,114 @@ class MotorBus:
         for text in self.close_errors:
             log.error("MotorBus.close: %s", text)
 
-    def _broadcast(self, frames_of: Callable[[_Motor], list[Frame]], what: str) -> None:
-        timeout = self.safety.send_timeout_s
-        for b in self._buses:
-            if b.dead:
-                continue
-            try:
-                for m in b.motors:
-                    for f in frames_of(m):
-                        b.bus.send(_to_message(f), timeout)
-            except Exception as e:  # CanError, OSError, a closed bus...
-                b.dead = True
-                b.stats.send_errors += 1
-                self.close_errors.append(f"{b.channel}: {what} failed: {e}")
-
-    def _safe_stop(self) -> None:
+    def _safe_stop(self, pending: list[int]) -> None:
+        sf = self.safety
+        report = self._stop_report = StopReport(self._engaged, sf.damp_hold_s,
+                                                {m.joint: m.stop for m in self._motors})
         if not self._engaged:
             # Nothing of ours ever moved: a reader (status, monitor, scan) leaves the motors as
             # it found them, so it cannot cut the power of a leg another process is driving.
             return
+        self._stopping = True
+        t0 = _monotonic()
+        try:
+            for b in self._buses:   # what is queued answers earlier frames, not ours
+                self._stop_collect(b)
+            for m in self._motors:
+                m.mode, m.ack, m.next_send = Mode.DAMPING, "damping", t0
+            damping = lambda m: m.adapter.damping_frames(m.kd_damp)  # noqa: E731
+            t_hold, t_acks = t0 + sf.damp_hold_s, t0 + sf.stop_ack_timeout_s
+            while True:
+                now = self._stop_send(self._motors, damping, "damping", sf.damp_resend_s)
+                if pending:
+                    report.cut_short_by = signal.Signals(pending[0]).name
+                    break
+                acked = all(m.stop.damped_ack for m in self._motors)
+                if now >= t_hold and (acked or now >= t_acks):
+                    break  # a short hold still waits (bounded) for the damping's replies
+                self._stop_wait(min(t_hold if now < t_hold else t_acks,
+                                    min(m.next_send for m in self._motors)))
+        except Exception as e:  # a bug must not skip the disable
+            self.close_errors.append(f"damping: {type(e).__name__}: {e}")
+        t1 = _monotonic()
+        report.held_s = t1 - t0
+        try:
+            for m in self._motors:
+                m.ack, m.next_send, m.sends_left = "disable", t1, sf.stop_attempts
+            interval = sf.stop_ack_timeout_s / sf.stop_attempts
+            t_end = t1 + sf.stop_ack_timeout_s
+            disable = lambda m: m.adapter.disable_frames()  # noqa: E731
+            while True:
+                todo = [m for m in self._motors if not m.stop.disabled_ack and m.sends_left > 0]
+                now = self._stop_send(todo, disable, "disable", interval)
+                waiting = [m for m in self._motors if not m.stop.disabled_ack]
+                if not waiting or now >= t_end:
+                    break
+                due = [m.next_send for m in waiting if m.sends_left > 0]
+                self._stop_wait(min([t_end, *due]))
+        except Exception as e:
+            self.close_errors.append(f"disable: {type(e).__name__}: {e}")
         for m in self._motors:
-            m.mode = Mode.DAMPING
-        self._broadcast(lambda m: m.adapter.damping_frames(m.kd_damp), "damping")
-        hold = self.safety.damp_hold_s
-        t_end = _monotonic() + hold
-        while hold > 0:
-            left = t_end - _monotonic()
-            if left <= 0:
-                break
-            time.sleep(min(left, 0.01))
-            if _monotonic() < t_end:  # keep the damping alive on drivers with a timeout
-                self._broadcast(lambda m: m.adapter.damping_frames(m.kd_damp), "damping")
-        self._broadcast(lambda m: m.adapter.disable_frames(), "disable")
-        for m in self._motors:
-            m.mode = Mode.DISABLED
+            m.mode, m.ack = Mode.DISABLED, None
+        self._stopping = False
+
+    def _stop_send(self, motors: list[_Motor], frames_of: Callable[[_Motor], list[Frame]],
+                   what: str, interval_s: float) -> float:
+        """Send `what` to each motor whose time has come; a failed send is counted for that
+        motor and retried soon, the others go on.  Returns the time after sending."""
+        now = _monotonic()
+        timeout = self.safety.send_timeout_s
+        for m in motors:
+            if now < m.next_send:
+                continue
+            b, st = m.bus, m.stop
+            try:
+                m.adapter.begin_exchange()
+                for f in frames_of(m):
+                    b.bus.send(_to_message(f), timeout)
+            except Exception as e:  # CanError, OSError (ENOBUFS, a full queue), a closed bus
+                b.stats.send_errors += 1
+                st.send_errors += 1
+                text = f"{b.channel}: {m.joint} (ID {st.motor_id}): {what} failed: {e}"
+                if text not in self.close_errors:
+                    self.close_errors.append(text)
+                m.next_send = now + min(interval_s, _STOP_RETRY_S)
+                continue
+            if what == "damping":
+                st.damping_sent += 1
+            else:
+                st.disable_sent += 1
+                m.sends_left -= 1
+            m.next_send = now + interval_s
+        return _monotonic()
+
+    def _stop_wait(self, until: float) -> None:
+        """Collect replies until `until`, at most _STOP_WAIT_S (a signal is seen between waits)."""
+        live = [b for b in self._buses if not b.rx_dead]
+        for b in live:
+            self._stop_collect(b)
+        left = min(until - _monotonic(), _STOP_WAIT_S)
+        if left <= 0:
+            return
+        if not live:
+            time.sleep(left)
+            return
+        self._stop_collect(live[0], left)
+
+    def _stop_collect(self, b: _Bus, wait_s: float = 0.0) -> None:
+        """Drain one bus (waiting up to wait_s for the first frame); a bus whose receive fails
+        is left alone for the rest of the stop."""
+        if b.rx_dead:
+            return
+        try:
+            msg = b.bus.recv(wait_s)
+            while msg is not None:
+                self._dispatch(b, msg)
+                msg = b.bus.recv(0.0)
+        except Exception as e:  # CanError, OSError, a closed bus
+            b.rx_dead = True
+            b.stats.recv_errors += 1
+            self.close_errors.append(f"{b.channel}: receive failed: {e}")
 
     def __enter__(self) -> "MotorBus":
         if self.handle_signals:

@@ -17,16 +17,21 @@ On by default.  ``drivers.bus.MotorBus`` applies them; nothing here does I/O.
   error state and failed sends/receives raise ``BusFault``.
 * Every way out of ``with MotorBus(...)`` (normal end, exception, Ctrl-C,
   SIGTERM via ``shutdown_signals``, lost bus) sends every motor damping, holds
-  it ``damp_hold_s``, then disables every motor.  A hard kill (SIGKILL, power
-  loss of the host) cannot send anything: that is what the firmware timeout
-  is for, as a second layer.
+  it ``damp_hold_s`` (re-sent every ``damp_resend_s``), then disables every
+  motor; per motor, a failed send is retried and the drivers' replies confirm
+  damping and disable (``MotorBus.stop_report``).  The disable waits up to
+  ``stop_ack_timeout_s`` for the confirmations, sending the disable frames up
+  to ``stop_attempts`` times to a motor that has not confirmed.  A hard kill
+  (SIGKILL, power loss of the host) cannot send anything: that is what the
+  firmware timeout is for, as a second layer.
 
 Public API::
 
     @dataclass(frozen) SafetyConfig(watchdog_cycles=10, strict_limits=False,
         soft_limits=True, error_frames_fatal=True, damp_hold_s=0.05,
         zero_settle_s=1.0, zero_tolerance_rad=0.05, enable_retries=3,
-        send_timeout_s=0.005)
+        send_timeout_s=0.005, damp_resend_s=0.01, stop_ack_timeout_s=0.25,
+        stop_attempts=3)
     class Terminated(SystemExit)      raised by the SIGTERM handler; .signum;
                                       exit code 128 + signum when uncaught
     shutdown_signals(signals=(SIGINT, SIGTERM)) -> context manager
@@ -34,9 +39,10 @@ Public API::
         KeyboardInterrupt in the main thread, so context managers' exits run;
         previous handlers are restored on exit.  Yields False (and does
         nothing) outside the main thread.
-    signals_deferred() -> context manager
-        SIGINT/SIGTERM arriving inside are held and re-delivered on exit (used
-        by MotorBus.close so a second Ctrl-C cannot cut the safe stop short).
+    signals_deferred() -> context manager yielding the list of signals held
+        SIGINT/SIGTERM arriving inside are held (appended to the list) and
+        re-delivered on exit.  MotorBus.close runs inside it: a further Ctrl-C
+        cannot kill the safe stop, it only ends the damping hold early.
     clamp_command(limits, q_d, qdot_d, kp, kd, tau_ff, strict=False, joint=None)
         -> (q_d, qdot_d, kp, kd, tau_ff, clamped_field_names)
 """
@@ -65,16 +71,24 @@ class SafetyConfig:
     zero_tolerance_rad: float = 0.05
     enable_retries: int = 3
     send_timeout_s: float = 0.005
+    damp_resend_s: float = 0.01         # shorter than any drive's command timeout
+    stop_ack_timeout_s: float = 0.25    # > an ODrive heartbeat period (0.1 s by default)
+    stop_attempts: int = 3
 
     def __post_init__(self) -> None:
         if int(self.watchdog_cycles) < 1:
             raise ValueError("SafetyConfig.watchdog_cycles must be >= 1")
-        for name in ("damp_hold_s", "zero_settle_s", "zero_tolerance_rad", "send_timeout_s"):
+        for name in ("damp_hold_s", "zero_settle_s", "zero_tolerance_rad", "send_timeout_s",
+                     "stop_ack_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"SafetyConfig.{name} must be a finite number >= 0")
+        if not (isinstance(self.damp_resend_s, (int, float)) and 0 < self.damp_resend_s < math.inf):
+            raise ValueError("SafetyConfig.damp_resend_s must be a finite number > 0")
         if int(self.enable_retries) < 1:
             raise ValueError("SafetyConfig.enable_retries must be >= 1")
+        if int(self.stop_attempts) < 1:
+            raise ValueError("SafetyConfig.stop_attempts must be >= 1")
 
 
 class Terminated(SystemExit):
@@ -122,16 +136,16 @@ def shutdown_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
 
 @contextlib.contextmanager
 def signals_deferred(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
-                     ) -> Iterator[None]:
-    if not _in_main_thread():
-        yield
-        return
+                     ) -> Iterator[list[int]]:
     pending: list[int] = []
+    if not _in_main_thread():
+        yield pending
+        return
     previous = {s: signal.getsignal(s) for s in signals}
     try:
         for s in signals:
             signal.signal(s, lambda signum, frame: pending.append(signum))
-        yield
+        yield pending
     finally:
         for s, h in previous.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)

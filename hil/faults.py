@@ -105,7 +105,7 @@ CASES: tuple[Case, ...] = (
     Case("delay-20ms", "replies delayed 20 ms (beyond the deadline and the watchdog)",
          (f"delay=0.02@{FAULT_T_S}",), expect_fault=("WatchdogFault",)),
     Case("delay-5ms", "replies delayed 5 ms (beyond the deadline, within the watchdog)",
-         (f"delay=0.005@{FAULT_T_S}",), expect="any", quick=False,
+         (f"delay=0.005@{FAULT_T_S}",), expect_fault=("LimitFault",), quick=False,
          note="not seen as a delay: 5 replies per joint lost, then every reply 5 cycles old (MIT "
               "replies carry no sequence number); the control degrades until the landing's "
               "command leaves the limits"),

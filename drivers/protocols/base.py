@@ -37,6 +37,10 @@ Public API::
             None: frame accepted but no complete reading yet (e.g. an ODrive
             heartbeat); raises drivers.errors.FrameError when malformed.
         error_name(code) -> str
+        confirms(kind, arbitration_id, reading) -> bool
+            the safe stop: does this frame from the motor, received after our
+            "damping" / "disable" frames went out, confirm them?  reading is
+            what parse returned for it (None: no complete reading)
 
 Routing: the bus maps a reply's arbitration id to the motor.  When several
 motors reply on the same id (MIT: every motor answers to the master id and
@@ -142,6 +146,12 @@ class Protocol(ABC):
 
     def error_name(self, code: int | None) -> str:
         return "none" if not code else f"error {code}"
+
+    def confirms(self, kind: str, arbitration_id: int, reading: MotorReading | None) -> bool:
+        """Whether this frame (received after our ``kind`` frames went out: "damping" or
+        "disable") acknowledges them.  Default: any complete reading, for drivers that answer
+        every frame they receive."""
+        return reading is not None
 
     def driver_mode(self, reading: "MotorReading | None") -> str | None:
         """The driver's own mode as its replies tell it ("enabled", "idle", ...), or None

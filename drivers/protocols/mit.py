@@ -450,6 +450,16 @@ class MitProtocol(Protocol):
         if not self._damiao or reading is None or reading.error is None:
             return None
         return {0: "disabled", 1: "enabled"}.get(reading.error, "fault")
+
+    def confirms(self, kind, arbitration_id, reading):
+        """The driver answers every frame, special frames too: a reply after ours confirms it.
+        An AK reply carries no mode (a reply to an earlier frame still in flight reads the
+        same); a Damiao reply says it: a disable is confirmed only by a status other than
+        enabled."""
+        if reading is None:
+            return False
+        return not (kind == "disable" and self._damiao and reading.error == 1)
+
     def reply_ids(self) -> tuple[int, ...]:
         return (self.master_id,)
 

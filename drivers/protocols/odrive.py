@@ -394,6 +394,13 @@ class ODriveProtocol(Protocol):
         except ValueError:
             return f"state {self.axis_state}"
 
+    def confirms(self, kind, arbitration_id, reading):
+        """Damping: the replies to the requests sent after the command (a complete reading).
+        Disable: a heartbeat saying IDLE (CANSimple sends it cyclically, 100 ms by default)."""
+        if kind == "disable":
+            return arbitration_id == self._id[CmdId.HEARTBEAT] and self.axis_state == AxisState.IDLE
+        return reading is not None
+
     def reply_ids(self):
         return (self._id[CmdId.HEARTBEAT], self._id[CmdId.GET_ENCODER_ESTIMATES],
                 self._torque_id)

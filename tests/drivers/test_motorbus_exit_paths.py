@@ -5,14 +5,17 @@ so the peer lives in the child and writes what it receives to a file."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
+from drivers_child_loop import HOLD_S
 from drivers_helpers import AK80_9
 from drivers.protocols import mit
 
@@ -75,3 +78,43 @@ def test_exception_in_a_child_loop_damps_then_disables(tmp_path):
     assert proc.returncode == 1 and "controller bug" in err
     for mid in (1, 2):
         check_safe_stop(frames_by_motor(record)[mid])
+
+
+def damping_frames_to(record: Path, mid: int) -> int:
+    """Damping frames motor `mid` received after its last control command (kp 50)."""
+    frames = frames_by_motor(record).get(mid, [])
+    tail = []
+    for c in reversed(frames):
+        if isinstance(c, mit.MitCommand) and c.kp > 40:
+            break
+        tail.append(c)
+    return sum(1 for c in tail if isinstance(c, mit.MitCommand) and c.kp == 0 and c.kd > 1)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_second_signal_during_the_hold_disables_at_once(tmp_path, signum):
+    """The first signal starts the safe stop (a HOLD_S damping hold); a second one, while the
+    hold runs, cuts it short: straight to the disable, every motor, and the process ends (the
+    signal is delivered again after the stop) long before the hold would have."""
+    proc, record = run_child(tmp_path, "hold")
+    proc.send_signal(signum)
+    deadline = time.monotonic() + 20
+    while damping_frames_to(record, 1) < 3:     # 3 re-sends: the hold is under way
+        if time.monotonic() > deadline or proc.poll() is not None:
+            proc.kill()
+            pytest.fail(f"the hold did not start: {proc.communicate(timeout=10)}")
+        time.sleep(0.01)
+    proc.send_signal(signum)
+    try:
+        out, err = proc.communicate(timeout=HOLD_S / 2)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail("the second signal did not cut the hold short")
+    assert proc.returncode != 0, err
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["cut_short_by"] == signal.Signals(signum).name
+    assert report["held_s"] < HOLD_S
+    assert report["not_acknowledged"] == [], report
+    frames = frames_by_motor(record)
+    for mid in (1, 2):
+        check_safe_stop(frames[mid])

@@ -79,15 +79,23 @@ def test_replies_delayed_beyond_the_watchdog(results):
 
 
 def test_replies_delayed_within_the_watchdog_are_not_seen_as_a_delay(results):
-    """A limitation, pinned: a 5 ms delay looks like a 5-cycle latency to the host (MIT replies
-    carry no sequence number). The lost replies of the first 5 cycles are counted; what stops the
-    run (if anything) is the control degrading, here its landing command leaving the limits."""
+    """A limitation, pinned exactly. MIT replies carry no sequence number, so in lockstep a 5 ms
+    delay (5 cycles at 1 kHz) is on the wire what 5 lost replies per joint followed by one reply
+    every cycle would be: the host counts the 5 cycles without a reply (under the watchdog's 10:
+    neither WatchdogFault nor LinkFault), then takes every reply, 5 cycles old, as fresh. On that
+    stale data the control degrades until a landing command leaves the joint limits: a
+    LimitFault, refused before it reaches the motors, and the safe stop."""
     r = result(results, "delay-5ms")
-    assert r.ok, r.problems
-    assert r.replies_lost == r.replies_lost_bus == 2 * 5
-    if r.outcome == "stopped":
-        assert r.rows_lost == 0 and r.damped_after <= 2
-        assert not r.detected_by.startswith(("LinkFault", "WatchdogFault"))
+    assert r.ok, r.problems                 # includes: detected as the case's LimitFault
+    assert r.extra["emulator"]["delayed"] > 0
+    log = read_log(r.log)
+    rows = data_rows(log)
+    lost_in = [int(log["cycle"][i]) for i, prev in zip(rows[1:], rows) if log["missing"][i] > log["missing"][prev]]
+    assert lost_in == list(range(r.onset_cycle, r.onset_cycle + 5)), lost_in
+    assert r.replies_lost == r.replies_lost_bus == 2 * 5 and r.extra["late"] == 0
+    assert r.outcome == "stopped" and r.detected_by.startswith("LimitFault: "), r.detected_by
+    assert r.detected_after > WATCHDOG      # the controller's own limit, not a link check
+    assert r.rows_lost == 0 and r.damped_after == 0   # damping in place of the refused command
 
 
 def test_can_error_frame_bus_off(results):

@@ -134,3 +134,45 @@ def test_lost_interface_is_a_bus_fault_and_close_never_hangs(vcan_channel, motor
                 bus.cycle([JointCommand(0.0, 0.0, 50.0, 0.5, 0.0)] * 2)
     assert t0 is not None and time.monotonic() - t0 < 5.0
     assert bus.closed and bus.close_errors
+
+
+def test_bus_off_and_error_passive_are_told_by_error_frames(vcan_channel, motors, can_bus):
+    """SocketCAN has no controller state in python-can (bus.state): only error frames say it.
+    Another socket on vcan0 sends them (CAN_ERR_FLAG set); bus-off is a BusFault naming the
+    channel even where error frames are otherwise not fatal, error-passive is counted."""
+    import can
+    other = can_bus()
+    with MotorBus(specs(vcan_channel), interface="socketcan", reply_timeout_s=0.05,
+                  safety=SafetyConfig(damp_hold_s=0.0, error_frames_fatal=False)) as bus:
+        bus.enable()
+        hold = [JointCommand(0.0, 0.0, 50.0, 0.5, 0.0)] * 2
+        bus.cycle(hold)
+        other.send(can.Message(arbitration_id=0x004, is_error_frame=True, is_extended_id=False,
+                               data=bytes([0, 0x20, 0, 0, 0, 0, 0, 0])))   # TX error-passive
+        time.sleep(0.05)
+        bus.cycle(hold)
+        assert bus.bus_stats[vcan_channel].passive_states == 1
+        other.send(can.Message(arbitration_id=0x040, is_error_frame=True, is_extended_id=False,
+                               data=bytes(8)))                             # bus-off
+        time.sleep(0.05)
+        with pytest.raises(BusFault, match="bus-off") as e:
+            bus.cycle(hold)
+        assert e.value.channel == vcan_channel and vcan_channel in str(e.value)
+    assert bus.stop_report.ok               # the stop still went out, and was confirmed
+
+
+def test_stop_report_names_the_motor_that_did_not_confirm(vcan_channel, motors):
+    with MotorBus(specs(vcan_channel), interface="socketcan", reply_timeout_s=0.05,
+                  safety=SafetyConfig(damp_hold_s=0.02)) as bus:
+        bus.enable()
+        bus.cycle([JointCommand(0.0, 0.0, 50.0, 0.5, 0.0)] * 2)
+        motors.silent.add(IDS[1])
+    r = bus.stop_report
+    assert r.not_acknowledged == [f"j{IDS[1]}"]
+    assert f"ID {IDS[1]} on {vcan_channel}" in r.message()
+    time.sleep(0.1)
+    check_safe_stop(decoded(motors, IDS[0]))
+    frames = decoded(motors, IDS[1])          # unconfirmed: the disable re-sent a few times
+    n = SafetyConfig().stop_attempts
+    assert frames[-n:] == [mit.Special.EXIT_MOTOR_MODE] * n
+    check_safe_stop(frames[:len(frames) - n + 1])
