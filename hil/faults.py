@@ -19,10 +19,15 @@ controller says about itself:
   damped after    cycles from the detection to the one by which every motor had received a damping
                   frame (kp = 0, kd > 0, t_ff = 0, v = 0), counted on the bus; 0 = in place of the
                   refused command of the detection cycle. After it a motor receives nothing but
-                  damping, then exit-motor-mode (disable) as its last frame: checked per motor.
-  disabled after  wall time from the first damping frame to the last motor's disable frame: the
-                  drivers hold the damping for SafetyConfig.damp_hold_s (the hop: control.safe_stop_damp_s, 1 ms), re-sent every
-                  10 ms, before disabling. Reported, never asserted (shared, loaded machines).
+                  damping, then exit-motor-mode (disable), possibly re-sent, as its last frames:
+                  checked per motor.
+  hold            the damping's duration before the disable, from the frames' own timestamps:
+                  the first damping frame to the first disable frame (the hop holds it
+                  control.safe_stop_damp_s, re-sent every SafetyConfig.damp_resend_s). Wall time,
+                  reported; tests check only that it is not shorter than the configured hold.
+  acknowledged    whether every motor replied during its damping and after its disable, seen on
+                  the bus; it must agree with the controller's own stop report (MotorBus
+                  .stop_report, in the summary's safe_stop), which names the motors that did not.
   rows lost       cycles before the detection with no telemetry row. The log is read back with
                   ``hil.telemetry.read_log`` and must end with the fault row and its reason.
 
@@ -161,7 +166,8 @@ class Seen:
     is_remote: bool = False
     is_extended: bool = False
     by_tap: bool = False          # a frame the tap itself sent (error-frame injection)
-    ts: float = math.nan          # the frame's own timestamp (SocketCAN: the kernel's, time.time())
+    ts: float = math.nan          # the frame's own timestamp (SocketCAN: the kernel's, time.time();
+                                  # virtual: when it was sent)
 
 
 class BusTap:
@@ -254,7 +260,8 @@ class Round:
 
     index: int
     ts: float = math.nan          # the first frame's own timestamp
-    sent: dict[str, list[tuple[str, float]]] = field(default_factory=dict)   # joint -> (kind, t)
+    sent: dict[str, list[tuple[str, float]]] = field(default_factory=dict)   # joint -> (kind, t):
+                                  # t is the frame's own timestamp where it has one, else the tap's
     replies: dict[str, list[mit.MitReply]] = field(default_factory=dict)
     injected: list[Seen] = field(default_factory=list)   # error frames, strangers
 
@@ -296,6 +303,7 @@ class BusTrace:
         self.rounds: list[Round] = []
         self.times: list[float] = [f.t for f in frames]
         self.last_t = frames[-1].t if frames else math.nan
+        self.events: list[tuple[str, str]] = []   # in bus order: (joint, frame kind or "reply")
         cur: Round | None = None
         for f in frames:
             if f.is_error or f.is_extended or f.is_remote:
@@ -306,7 +314,9 @@ class BusTrace:
                 if cur is None or spec.joint in cur.sent:
                     cur = self._new()
                     cur.ts = f.ts
-                cur.sent.setdefault(spec.joint, []).append((frame_kind(f.data, spec.mit_ranges), f.t))
+                kind = frame_kind(f.data, spec.mit_ranges)
+                cur.sent.setdefault(spec.joint, []).append((kind, f.ts if math.isfinite(f.ts) else f.t))
+                self.events.append((spec.joint, kind))
                 continue
             if f.data:
                 mask = 0xFF
@@ -319,6 +329,7 @@ class BusTrace:
                     cur.injected.append(f)
                     continue
                 cur.replies.setdefault(spec.joint, []).append(r)
+                self.events.append((spec.joint, "reply"))
             elif cur is not None:
                 cur.injected.append(f)
         cmd_rounds = [r.index for r in self.rounds if any("command" in r.kinds(j) for j in r.sent)]
@@ -383,6 +394,19 @@ class BusTrace:
     def commands(self) -> int:
         return sum(1 for r in self.loop_rounds() for j in r.sent for k in r.kinds(j) if k == "command")
 
+    def stop_acks(self) -> dict[str, tuple[bool, bool]]:
+        """Per joint, whether it replied after its stop's first damping frame (before its first
+        disable) and after its first disable frame, in bus order."""
+        out = {}
+        for s in self.specs:
+            seq = [k for j, k in self.events if j == s.joint]
+            last = max((i for i, k in enumerate(seq) if k == "command"), default=-1)
+            tail = seq[last + 1:]
+            damp = tail.index("damping") if "damping" in tail else len(tail)
+            dis = tail.index("disable") if "disable" in tail else len(tail)
+            out[s.joint] = ("reply" in tail[damp:dis], "reply" in tail[dis + 1:])
+        return out
+
     def safe_stop(self) -> dict[str, list[tuple[int, str, float]]]:
         """Per joint, the frames it received after its last command: (round, kind, t)."""
         last_cmd: dict[str, int] = {}
@@ -412,7 +436,8 @@ class CaseResult:
     fault_cycle: int | None = None
     detected_after: int | None = None
     damped_after: int | None = None
-    disabled_after_ms: float | None = None
+    hold_ms: float | None = None
+    not_acknowledged: list[str] | None = None   # on the bus: motors that did not reply to the stop
     rows: int = 0
     rows_lost: int | None = None
     replies_lost: int | None = None   # the controller's count (missing - late)
@@ -549,6 +574,7 @@ def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summar
             if result.detected_after < 1:
                 P.append(f"detected in cycle {fault_cycle}, before the fault showed (cycle {onset})")
         _safe_stop(trace, fault_cycle, result)
+    _check_stop_report(result, summary)
     return result
 
 
@@ -576,7 +602,8 @@ def _safe_stop(trace: BusTrace, fault_cycle: int | None, result: CaseResult) -> 
             P.append(f"{j}: last frame is {kinds[-1]!r}, not disable")
         if kinds[0] != "damping":
             P.append(f"{j}: first frame after its last command is {kinds[0]!r}, not damping")
-        others = sorted(set(kinds[:-1]) - {"damping"})
+        n = kinds.index("disable") if "disable" in kinds else len(kinds)
+        others = sorted((set(kinds[:n]) - {"damping"}) | (set(kinds[n:]) - {"disable"}))
         if others:
             P.append(f"{j}: between damping and disable it received {others}")
         damp = [(r, t) for r, k, t in seq if k == "damping"]
@@ -584,15 +611,26 @@ def _safe_stop(trace: BusTrace, fault_cycle: int | None, result: CaseResult) -> 
             first_damp[j], first_damp_t[j] = damp[0]
         dis = [t for _, k, t in seq if k == "disable"]
         if dis:
-            disable_t[j] = dis[-1]
+            disable_t[j] = dis[0]
     if first_damp and len(first_damp) == len(stop) and trace.last_command is not None:
         ref = trace.round_of(fault_cycle) if fault_cycle is not None else trace.last_command
         result.damped_after = max(first_damp.values()) - ref
         if result.damped_after > 2:
             P.append(f"every motor damped only {result.damped_after} cycles after the detection (> 2)")
     if disable_t and len(disable_t) == len(stop) and first_damp_t:
-        result.disabled_after_ms = (max(disable_t.values()) - min(first_damp_t.values())) * 1e3
+        result.hold_ms = (min(disable_t.values()) - min(first_damp_t.values())) * 1e3
+        result.not_acknowledged = [j for j, (d, x) in trace.stop_acks().items() if not (d and x)]
     return result
+
+
+def _check_stop_report(result: CaseResult, summary: dict | None) -> None:
+    """The controller's stop report must say what the bus shows."""
+    stop = (summary or {}).get("safe_stop") or {}
+    if result.not_acknowledged is None or "not_acknowledged" not in stop:
+        return
+    if sorted(stop["not_acknowledged"]) != sorted(result.not_acknowledged):
+        result.problems.append(f"the stop report says {stop['not_acknowledged']} did not acknowledge, "
+                               f"the bus shows {result.not_acknowledged}")
 
 
 # --- running the cases ----------------------------------------------------------------------
@@ -802,7 +840,7 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
         result.extra["close_errors"] = errors
         if not errors:
             result.problems.append("the safe stop reported no error on a downed interface")
-        result.damped_after = result.disabled_after_ms = None
+        result.damped_after = result.hold_ms = result.not_acknowledged = None
     return result
 
 
@@ -853,8 +891,8 @@ def _cell(x, fmt="{}") -> str:
 def markdown(results: Sequence[CaseResult], vcan_listed: bool = True) -> str:
     """The README table; notes (what a row means) as numbered footnotes below it."""
     head = ("| fault | outcome | detected by | detected after (cycles) | damped after (cycles) "
-            "| disabled after (ms) | log rows lost | check |")
-    lines = [head, "|" + "---|" * 8]
+            "| hold before disable (ms) | acknowledged | log rows lost | check |")
+    lines = [head, "|" + "---|" * 9]
     notes: list[str] = []
     done = {r.key for r in results}
     for r in results:
@@ -870,23 +908,30 @@ def markdown(results: Sequence[CaseResult], vcan_listed: bool = True) -> str:
         by = by.replace("|", "/")
         check = "ok" if r.ok else "FAILED: " + "; ".join(r.problems).replace("|", "/")
         lines.append(f"| {r.fault} | {r.outcome} | {by} | {detected} | {_cell(r.damped_after)} | "
-                     f"{_cell(r.disabled_after_ms, '{:.0f}')} | {_cell(r.rows_lost)} | {check} |")
+                     f"{_cell(r.hold_ms, '{:.0f}')} | {_acked(r)} | {_cell(r.rows_lost)} | {check} |")
     if vcan_listed:
         for c in CASES:
             if c.transport == "vcan" and c.key not in done:
                 lines.append(f"| {c.fault} | not run here: tests/vcan/test_faults_vcan.py, or `hil faults "
-                             f"--vcan vcan0` (root) | | | | | | |")
+                             f"--vcan vcan0` (root) | | | | | | | |")
     if notes:
         lines.append("")
         lines += [f"[{i}] {n}" for i, n in enumerate(notes, 1)]
     return "\n".join(lines)
 
 
+def _acked(r: CaseResult) -> str:
+    if r.not_acknowledged is None:
+        return "-"
+    return "every motor" if not r.not_acknowledged else "not " + ", ".join(r.not_acknowledged)
+
+
 def text_table(results: Sequence[CaseResult]) -> str:
-    rows = [("fault", "outcome", "detected after", "damped after", "disabled ms", "rows lost", "check")]
+    rows = [("fault", "outcome", "detected after", "damped after", "hold ms", "acknowledged", "rows lost",
+             "check")]
     for r in results:
         rows.append((r.fault[:58], r.outcome, "-" if r.outcome == "rode through" else _cell(r.detected_after),
-                     _cell(r.damped_after), _cell(r.disabled_after_ms, "{:.0f}"), _cell(r.rows_lost),
+                     _cell(r.damped_after), _cell(r.hold_ms, "{:.0f}"), _acked(r), _cell(r.rows_lost),
                      "ok" if r.ok else "FAILED"))
     w = [max(len(str(x[i])) for x in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(str(x[i]).ljust(w[i]) for i in range(len(w))).rstrip() for x in rows)

@@ -310,6 +310,7 @@ def _summary(ctrl: HopController, clock: Clock, bus: MotorBus | None, error, rt:
                        "malformed": st.malformed, "clamped": dict(st.clamped)} for j, st in stats.items()},
         "realtime": rt,
         "fault": None if error is None else fault_text(error),
-        "safe_stop": None if bus is None else {"closed": bus.closed, "errors": list(bus.close_errors)},
+        "safe_stop": None if bus is None else {"closed": bus.closed, "errors": list(bus.close_errors),
+                                               **(bus.stop_report.as_dict() if bus.stop_report else {})},
     }
     return s

@@ -15,8 +15,11 @@ control cycles from the first one in which the fault shows (on the bus, or when 
 the one in which the controller detected it (its telemetry fault row), both counted. *damped after*:
 cycles from that detection to the one by which every motor had received damping (kp = 0, kd > 0,
 t_ff = 0), counted in frames on the bus (0: in place of the refused command); after it each motor
-receives nothing but damping, then disable as its last frame. *disabled after*: wall time from the
-first damping frame to the last disable (the drivers hold the damping 50 ms; never asserted).
+receives nothing but damping, then disable (re-sent to a motor that did not confirm it) as its last
+frames. *hold before disable*: from the first damping frame to the first disable, by the frames' own
+timestamps (the hop holds the damping `control.safe_stop_damp_s`, re-sent every 10 ms; wall time,
+reported). *acknowledged*: every motor replied during its damping and after its disable, as seen on
+the bus; the controller's stop report (`hil hop`'s summary, `safe_stop`) must say the same.
 *log rows lost*: cycles before the detection with no telemetry row (the log is read back and ends
 with the fault and its reason)."""
 

@@ -60,31 +60,41 @@ def run(args) -> int:
                      decimate=args.log_every, realtime=args.realtime, cpu=args.cpu, reply_timeout_s=args.reply_timeout,
                      bus_kwargs={"bitrate": opts["bitrate"]} if opts["bitrate"] else None)
     s = result.summary
-    started = s["safe_stop"] is not None          # the bus opened: motors may have moved
-    if args.json or started:
+    stop = s["safe_stop"]
+    if args.json or stop is not None:             # the bus opened: motors may have moved
         print_summary(s, args.json)
-    if result.error is not None:
+    unconfirmed = bool(stop and stop.get("not_acknowledged"))
+    if result.error is not None or unconfirmed:
         print(f"hil hop: {stop_message(result.error, s)}", file=sys.stderr)
+    if result.error is not None:
         if isinstance(result.error, KeyboardInterrupt):
             return 130
         if isinstance(result.error, SystemExit) and getattr(result.error, "signum", None):
             return 128 + result.error.signum       # drivers.safety.Terminated (SIGTERM)
         return 1
-    return 0
+    return 1 if unconfirmed else 0                 # a hop that went well, a stop not confirmed
 
 
-def stop_message(error: BaseException, summary: dict) -> str:
-    """One line: why the run stopped, and whether the safe stop reached the motors."""
+def stop_message(error: BaseException | None, summary: dict) -> str:
+    """One line: why the run stopped (None: it did not fail), and whether the safe stop reached
+    the motors, naming those whose drivers did not confirm it."""
     from hil.errors import one_line_error
     from hil.run import fault_text
 
-    msg = one_line_error(error) or fault_text(error)
     stop = summary.get("safe_stop")
+    if error is None:
+        done = f"{summary.get('hops_completed')}/{summary.get('hops_planned')} hops done"
+        return f"{done}, but the safe stop was not confirmed: {stop.get('message')}"
+    msg = one_line_error(error) or fault_text(error)
     if stop is None:                                # the bus never opened: nothing moved
         return msg
+    unconfirmed = f"; not confirmed: {stop['message']}" if stop.get("message") else ""
     if stop.get("errors"):
-        return f"stopped: {msg} (the safe stop could not reach every motor: {stop['errors'][0]})"
-    return f"stopped: {msg} (motors damped and disabled)"
+        return (f"stopped: {msg} (the safe stop could not reach every motor: {stop['errors'][0]}"
+                f"{unconfirmed})")
+    if unconfirmed:
+        return f"stopped: {msg} (the safe stop was not confirmed: {stop['message']})"
+    return f"stopped: {msg} (motors damped and disabled, every driver confirmed it)"
 
 
 def print_summary(s: dict, as_json: bool) -> None:
@@ -102,3 +112,8 @@ def print_summary(s: dict, as_json: bool) -> None:
           f"{s['compute_us']['p50']:.0f} us, p99 {s['compute_us']['p99']:.0f} us")
     if s.get("fault"):
         print(f"fault             {s['fault']}")
+    stop = s.get("safe_stop") or {}
+    if stop.get("sent"):
+        cut = f", cut short by {stop['cut_short_by']}" if stop.get("cut_short_by") else ""
+        print(f"safe stop         damping held {stop['held_s']:.2f} s{cut}, then disable; "
+              + (f"not confirmed: {stop['message']}" if stop.get("message") else "every driver confirmed"))

@@ -91,7 +91,8 @@ def test_rounds_cycles_and_a_good_safe_stop():
     assert trace.cycle_of(trace.first_command) == 1
     assert trace.lost_replies() == 2 and trace.commands() == 40
     assert trace.cycle_of(trace.first_missing()) == 4
-    assert r.problems == [] and r.damped_after == 1 and r.disabled_after_ms is not None
+    assert r.problems == [] and r.damped_after == 1 and r.hold_ms is not None
+    assert r.not_acknowledged == []
 
 
 def test_a_command_after_the_damping_is_caught():
@@ -172,3 +173,16 @@ def test_five_percent_loss_rides_twenty_percent_stops():
         for k in range(400):
             mon.update([rnd.random() > 0.2, rnd.random() > 0.2])
     assert 60 <= k <= 200
+
+
+def test_a_disable_re_sent_is_fine_and_a_silent_motor_is_seen_unacknowledged():
+    bus = Bus()
+    bus.enable()
+    bus.cycles(5)
+    for s in SPECS:
+        bus.send(s, damping(s), answer=s.joint != "knee")
+    bus.send(SPECS[0], mit.Special.EXIT_MOTOR_MODE.frame)
+    for _ in range(3):                               # the knee does not answer: re-sent
+        bus.send(SPECS[1], mit.Special.EXIT_MOTOR_MODE.frame, answer=False)
+    _, r = check(bus, fault_cycle=5)
+    assert r.problems == [] and r.not_acknowledged == ["knee"]

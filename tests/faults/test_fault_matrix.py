@@ -9,13 +9,22 @@ processes-and-kernel rows are in tests/vcan/test_faults_vcan.py."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
+from hil.config import load_config
 from hil.faults import CASES, HOOK_CYCLE, case, run_case
 from hil.telemetry import data_rows, read_log
 
 WATCHDOG = 10   # config/leg.toml control.watchdog_cycles
 IN_PROCESS = [c.key for c in CASES if c.transport == "virtual"]
+HOLD_S = 0.05   # a short safe-stop hold keeps the matrix fast; bench/bench_safe_stop.py is about the hold
+JOINTS = ["hip_pitch", "knee"]
+
+
+def short_hold(cfg):
+    return dataclasses.replace(cfg, control=cfg.control.model_copy(update={"safe_stop_damp_s": HOLD_S}))
 
 
 @pytest.fixture(scope="module")
@@ -26,16 +35,17 @@ def results(tmp_path_factory):
 def result(results, key):
     cache, work = results
     if key not in cache:
-        cache[key] = run_case(case(key), workdir=work)
+        cache[key] = run_case(case(key), cfg=short_hold(load_config()), workdir=work)
     return cache[key]
 
 
-def check_stop(r, kind: str, detected_after: int | None = None):
-    assert r.ok, r.problems
+def check_stop(r, kind: str, detected_after: int | None = None, unacknowledged=()):
+    assert r.ok, r.problems      # includes: the controller's stop report agrees with the bus
     assert r.outcome == "stopped" and r.detected_by.startswith(kind + ":"), r.detected_by
     assert r.rows_lost == 0
     assert r.damped_after is not None and r.damped_after <= 2      # the issue's bound
-    assert r.disabled_after_ms is not None                         # disable seen, after damping
+    assert r.hold_ms is not None and r.hold_ms >= HOLD_S * 1e3 - 1  # never shorter than the hold
+    assert r.not_acknowledged == list(unacknowledged)
     if detected_after is not None:
         assert r.detected_after == detected_after, (r.onset_cycle, r.fault_cycle)
     log = read_log(r.log)
@@ -69,7 +79,7 @@ def test_20_percent_loss_stops_on_the_loss_window(results):
 
 
 def test_bus_off_silent_emulator_is_the_watchdog(results):
-    check_stop(result(results, "bus-off"), "WatchdogFault", WATCHDOG)
+    check_stop(result(results, "bus-off"), "WatchdogFault", WATCHDOG, unacknowledged=JOINTS)
 
 
 def test_replies_delayed_beyond_the_watchdog(results):
