@@ -18,6 +18,8 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from drivers.safety import SafetyConfig
+
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "leg.toml"
 G = 9.81  # m/s^2, the one value of g used by planner, controller and emulator
 
@@ -130,7 +132,7 @@ class Control(_Table):
     reply_timeout_s: PositiveFloat = 0.0008
     watchdog_cycles: Annotated[int, Field(ge=1)] = 10
     max_overrun_cycles: Annotated[int, Field(ge=1)] = 20
-    safe_stop_damp_s: Annotated[float, Field(ge=0, le=5)] = 0.001
+    safe_stop_damp_s: Annotated[float, Field(ge=0, le=30)] = 5.5   # bench/bench_safe_stop.py
 
     @model_validator(mode="after")
     def _timeout(self) -> "Control":
@@ -246,6 +248,19 @@ class _File(_Table):
         if not v:
             raise ValueError("at least one [[joints]] entry is required")
         return v
+
+    @model_validator(mode="after")
+    def _drive_timeout(self) -> "_File":
+        # The drives' own command timeout must outlast the safe stop's damping re-sends and the
+        # control loop's frames, or a drive goes limp while the host still commands it.
+        t = self.emulator.command_timeout_s
+        resend = SafetyConfig.damp_resend_s
+        need = 2 * max(resend, 1.0 / self.control.rate_Hz)
+        if 0 < t < need:
+            raise ValueError(f"emulator.command_timeout_s ({t:g}) must be 0 (off) or at least {need:g} s: "
+                             f"twice the safe stop's damping re-send interval ({resend:g} s) and the "
+                             f"control period")
+        return self
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -87,6 +88,8 @@ def offline_speed(cfg, quick: bool) -> dict:
     from hil.run import run_hop
     from sim_backend.server import Emulator, SimBus
 
+    # the safe stop's hold is wall time, not emulated work: leave it out of the figure
+    cfg = dataclasses.replace(cfg, control=cfg.control.model_copy(update={"safe_stop_damp_s": 0.0}))
     emu = Emulator(cfg, lockstep=True)
     t0 = time.perf_counter()
     res = run_hop(cfg, interface="virtual", lockstep=True, hops=1, handle_signals=False,
