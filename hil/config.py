@@ -195,6 +195,37 @@ class Hop(_Table):
         return self
 
 
+class Bringup(_Table):
+    """From wherever the leg lies to standing at h0 (hil.bringup, hil.sequence)."""
+
+    qdot_max_rad_s: PositiveFloat = 0.5         # peak joint speed of the move to the start pose
+    tau_max_Nm: PositiveFloat = 150.0           # torque bound of that move, per joint
+    k_p_Nm_per_rad: Array(float) = ()           # the move's joint stiffness (default 300 each)
+    k_d_Nm_s_per_rad: Array(float) = ()         # ... and damping (default 12 each)
+    min_move_s: PositiveFloat = 1.0
+    pose_tolerance_rad: PositiveFloat = 0.05    # the move is done when every joint is this close
+    settle_timeout_s: PositiveFloat = 2.0       # ... within this long after its planned end
+    reach_speed_m_s: PositiveFloat = 0.1        # peak speed of the leg extending to find the ground
+    contact_extension_m: PositiveFloat = 0.04   # ... up to this far beyond hop.h0_m, else: no ground
+    load_s: PositiveFloat = 1.5                 # the body's weight moved onto the leg over this long
+    stand_speed_max_m_s: Annotated[float, Field(gt=0, le=1)] = 0.25   # peak body speed standing up to h0
+
+    @model_validator(mode="after")
+    def _gains(self) -> "Bringup":
+        for key in ("k_p_Nm_per_rad", "k_d_Nm_s_per_rad"):
+            if any(not x > 0 for x in getattr(self, key)):
+                raise ValueError(f"{key}: the move's gains must be > 0 (it bounds the torque through them)")
+        return self
+
+
+class Lowering(_Table):
+    """After the last hop: the body down to its rest, then the weight off the leg."""
+
+    rest_height_m: PositiveFloat = 0.30         # the body's rest: the stand's stop (or the leg's own rest)
+    speed_max_m_s: Annotated[float, Field(gt=0, le=0.5)] = 0.25   # peak body speed on the way down
+    unload_s: PositiveFloat = 1.0               # the weight taken off the leg over this long
+
+
 class Emulator(_Table):
     physics_dt_s: Annotated[float, Field(gt=0, le=0.001)] = 0.0002
     ground_stiffness_N_per_m: PositiveFloat = 1.0e5
@@ -215,7 +246,8 @@ class Emulator(_Table):
     max_current_A: PositiveFloat = 120.0
     seed: int = 1
     # added by sim_backend (issue 5): the rig, hard stops, encoder, ODrive firmware
-    rig_hold: bool = True                       # the rig holds the body at hop.h0_m until engaged
+    rig_hold: bool = True                       # the rig holds the body at hop.h0_m until the leg carries it
+    rig_release_load_fraction: Annotated[float, Field(gt=0, le=1)] = 0.9   # ... this share of the whole weight
     rig_floor_m: NonNegFloat = 0.30             # the slider's lower hard stop (the rig's floor)
     rig_stiffness_N_per_m: PositiveFloat = 2.0e5
     rig_damping_N_s_per_m: NonNegFloat = 5000.0
@@ -240,6 +272,8 @@ class _File(_Table):
     stiff: Stiff = Stiff()
     kalman: Kalman = Kalman()
     hop: Hop = Hop()
+    bringup: Bringup = Bringup()
+    lowering: Lowering = Lowering()
     emulator: Emulator = Emulator()
 
     @field_validator("joints")
@@ -277,6 +311,8 @@ class Config:
     stiff: Stiff
     kalman: Kalman
     hop: Hop
+    bringup: Bringup
+    lowering: Lowering
     emulator: Emulator
     actuators: dict[str, Actuator]
     urdf_path: Path
@@ -423,7 +459,8 @@ def load_config(path: str | Path | None = None) -> Config:
             raise ConfigError(f"{path}: {key}.tau_max_Nm: {j.tau_max_Nm} exceeds what actuator {j.actuator!r} can command at this joint ({joint_tau_range:g} N*m)")
     n = len(f.joints)
     for table, key in (("joint_control", "k_pq_Nm_per_rad"), ("joint_control", "k_dq_Nm_s_per_rad"),
-                       ("stiff", "k_pq_Nm_per_rad"), ("stiff", "k_dq_Nm_s_per_rad")):
+                       ("stiff", "k_pq_Nm_per_rad"), ("stiff", "k_dq_Nm_s_per_rad"),
+                       ("bringup", "k_p_Nm_per_rad"), ("bringup", "k_d_Nm_s_per_rad")):
         v = getattr(getattr(f, table), key)
         if v and len(v) != n:
             raise ConfigError(f"{path}: {table}.{key}: expected {n} values (one per joint), got {len(v)}")
@@ -432,7 +469,7 @@ def load_config(path: str | Path | None = None) -> Config:
 
     cfg = Config(path=path, robot=f.robot, bus=f.bus, joints=f.joints, control=f.control,
                  impedance=f.impedance, joint_control=f.joint_control, stiff=f.stiff,
-                 kalman=f.kalman, hop=f.hop, emulator=f.emulator, actuators=actuators,
+                 kalman=f.kalman, hop=f.hop, bringup=f.bringup, lowering=f.lowering, emulator=f.emulator, actuators=actuators,
                  urdf_path=urdf_path)
     _check_against_model(cfg)
     return cfg
@@ -450,6 +487,18 @@ def _check_against_model(cfg: Config) -> None:
         reach = model.reach_m
         if cfg.hop.h2_m >= reach:
             raise ConfigError(f"{cfg.path}: hop.h2_m: {cfg.hop.h2_m} m is beyond the leg's reach ({reach:.3f} m, thigh + shank)")
+        shortest = abs(model.l1_m - model.l2_m)
+        if not shortest < cfg.lowering.rest_height_m < cfg.hop.h0_m:
+            raise ConfigError(f"{cfg.path}: lowering.rest_height_m: {cfg.lowering.rest_height_m} m must lie between "
+                              f"the folded leg ({shortest:.3f} m) and the stand height hop.h0_m ({cfg.hop.h0_m} m)")
+        import numpy as np
+
+        for key, length in (("hop.h0_m", cfg.hop.h0_m), ("lowering.rest_height_m", cfg.lowering.rest_height_m)):
+            q = model.inverse_kinematics(np.array([0.0, -length]))
+            for j, qj in zip(cfg.joints, q):
+                if not j.q_min_rad <= qj <= j.q_max_rad:
+                    raise ConfigError(f"{cfg.path}: {key}: standing at {length} m needs {j.name} = {qj:.3f} rad, "
+                                      f"outside its soft limits [{j.q_min_rad}, {j.q_max_rad}]")
         for i, j in enumerate(cfg.joints):
             lo, hi = model.urdf_limits_rad(j.name)
             if j.q_min_rad < lo - 1e-9 or j.q_max_rad > hi + 1e-9:

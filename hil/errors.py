@@ -10,11 +10,12 @@ class CommandError(RuntimeError):
 
 def one_line_error(e: BaseException) -> str | None:
     """A one-line reason for an expected failure, or None for a bug (let it raise)."""
+    from hil.bringup import BringUpError
     from hil.config import ConfigError
     from hil.model import ModelError, ReachError
     from hil.planning import PlanningError
 
-    expected: list[type] = [CommandError, ConfigError, ModelError, ReachError, PlanningError, FileNotFoundError,
+    expected: list[type] = [CommandError, BringUpError, ConfigError, ModelError, ReachError, PlanningError, FileNotFoundError,
                             PermissionError, IsADirectoryError]
     try:
         from drivers.errors import DriverError

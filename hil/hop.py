@@ -11,7 +11,8 @@ Kalman torque estimate tau_hat. From them:
            (without g in flight, where the links fall with the body)
 
 Phases and their switches:
-  stand    hold P1 (h0); the first one moves from wherever the leg is to h0 (min jerk).
+  stand    hold P1 (h0); the first one moves from wherever the body is to h0 (min jerk, at most
+           stand_up_speed_m_s: after hil.sequence's bring-up has put the weight on the leg).
   descent  P1 -> P2 and push P2 -> P3: one two-segment min-jerk plan (eq. 1-4).
   push     ... after the plan's end the leg is held at h2 until F_hat_z falls below the
            lift-off threshold: lift-off is detected from the estimated force.
@@ -35,7 +36,7 @@ from hil.control import (Gains, LegCommand, LegData, LegReference, compliant_ste
                          stiff_step)
 from hil.hop_plan import Durations, HopParams, choose_durations, plan_landing, plan_takeoff
 from hil.model import LegModel
-from hil.planning import Knot, Trajectory, min_jerk
+from hil.planning import Knot, Trajectory, min_jerk, rest_to_rest_s
 
 LIFTOFF_FORCE_FRACTION = 0.15     # F_hat_z below this share of m g: the foot has left the ground
 TOUCHDOWN_FORCE_FRACTION = 0.25   # F_hat_z above this share of m g in flight: touchdown
@@ -89,6 +90,7 @@ class HopController:
     durations: Durations | None = None
     m: float = 0.0                    # mass in eq. 11; 0 = the model's total mass
     k_foot: float = 0.0               # foot pad + ground stiffness the controller assumes, N/m
+    stand_up_speed_m_s: float = 0.0   # peak body speed of the first stand's move to h0 (0: unbounded)
 
     phase: str = "init"
     hop_index: int = 0
@@ -136,9 +138,9 @@ class HopController:
             tau = t - t_lo
             return z_lo + v_lo * tau - 0.5 * G * tau * tau, v_lo - G * tau
         # stance: the leg's length, less what the foot pad and ground give under the load
-        return -float(data.P_a[1]) - self._sink(F_hat_z), -float(data.V_a[1])
+        return -float(data.P_a[1]) - self.sink(F_hat_z), -float(data.V_a[1])
 
-    def _sink(self, F_z: float) -> float:
+    def sink(self, F_z: float) -> float:
         """How far the foot sinks under a vertical load (robot.foot_stiffness_N_per_m)."""
         return max(F_z, 0.0) / self.k_foot if self.k_foot > 0 else 0.0
 
@@ -148,6 +150,8 @@ class HopController:
         p = self.params
         self.phase = "stand"
         T = max(p.stand_s, FIRST_STAND_MIN_S) if first else max(p.stand_s, 1e-3)
+        if first and self.stand_up_speed_m_s > 0:
+            T = rest_to_rest_s(z_now - p.h0, self.stand_up_speed_m_s, T)
         if first and abs(z_now - p.h0) > 1e-3:
             self._traj = min_jerk([Knot(z_now, 0.0, 0.0), p.P1], [T], p.order, t0=t)
         else:
@@ -195,11 +199,11 @@ class HopController:
                 # The baseline ends its landing wherever it bounced to: move back to h0.
                 self._start_stand(t, z_hat, first=self.mode == "stiff")
         if self.phase == "done":
-            return self._hold(p.h0 + self._sink(self.mg), stance=True), (p.h0, 0.0, 0.0)
+            return self._hold(p.h0 + self.sink(self.mg), stance=True), (p.h0, 0.0, 0.0)
         z, zdot, zddot, _ = self._traj.state(t)
         # The leg is longer than the planned body height by what the foot sinks under the
         # planned ground force m (g + a_d).
-        length = z + self._sink(self.m * (G + zddot))
+        length = z + self.sink(self.m * (G + zddot))
         ref = LegReference(P_d=np.array([0.0, -length]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
         return ref, (z, zdot, zddot)
 
@@ -244,4 +248,5 @@ def controller_from_config(cfg, model: LegModel, mode: str = "compliant", hops: 
                          flight_gains=gains_from_config(cfg, flight=True),
                          stiff_k_pq=np.array(st.k_pq_Nm_per_rad or [0.0] * n, dtype=float),
                          stiff_k_dq=np.array(st.k_dq_Nm_s_per_rad or [0.0] * n, dtype=float),
-                         mode=mode, hops=hops or cfg.hop.hops, k_foot=cfg.robot.foot_stiffness_N_per_m)
+                         mode=mode, hops=hops or cfg.hop.hops, k_foot=cfg.robot.foot_stiffness_N_per_m,
+                         stand_up_speed_m_s=cfg.bringup.stand_speed_max_m_s)

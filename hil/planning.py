@@ -32,6 +32,14 @@ import scipy.linalg as sla
 G = 9.81
 
 
+PEAK_TO_MEAN_SPEED = 15.0 / 8.0   # a rest-to-rest minimum-jerk segment's peak speed over its mean
+
+
+def rest_to_rest_s(distance: float, v_max: float, min_s: float = 0.0) -> float:
+    """The shortest rest-to-rest minimum-jerk duration over `distance` whose peak speed is v_max."""
+    return max(min_s, PEAK_TO_MEAN_SPEED * abs(distance) / v_max)
+
+
 class PlanningError(ValueError):
     """An infeasible or inconsistent planning problem (message says which knot/derivative)."""
 

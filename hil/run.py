@@ -52,6 +52,7 @@ from hil.config import G, Config
 from hil.control import LegCommand, LegData
 from hil.estimation import driver_law_torque, kalman_from_config, measured
 from hil.hop import HopController, HopFault, controller_from_config
+from hil.sequence import sequence_from_config
 from hil.loop import Clock, gc_paused, percentiles, realtime_setup
 from hil.model import load_model
 from hil.telemetry import TelemetryWriter
@@ -76,10 +77,12 @@ class LinkFault(WatchdogFault):
 class LinkMonitor:
     """Reply quality per cycle, on top of the drivers' watchdog (robot side).
 
-    `update(fresh)` once per exchanged cycle with each joint's fresh flag; raises LinkFault when
-    a joint has had no fresh reply for `stale_cycles` cycles in a row (the drivers' watchdog
-    counts only cycles with no reply at all, and a late reply resets it), or when more than
-    `max_fraction` of the replies of the last `window` cycles were lost."""
+    `update(new)` once per exchanged cycle with each joint's flag "a reading this cycle had not
+    seen before": the reply to this cycle's command (fresh), or a late reply to an earlier one,
+    drained when this cycle's exchange began. A late reply is not a lost one: the reading is
+    at most a period older. Raises LinkFault when a joint has had no new reading for
+    `stale_cycles` cycles in a row, or when more than `max_fraction` of the replies of the last
+    `window` cycles were lost (no new reading in that cycle)."""
 
     def __init__(self, joints, stale_cycles: int, window: int = LOSS_WINDOW_CYCLES,
                  max_fraction: float = MAX_LOSS_FRACTION):
@@ -97,10 +100,10 @@ class LinkMonitor:
         self.lost = 0
         self.cycles = 0
 
-    def update(self, fresh) -> None:
+    def update(self, new) -> None:
         lost = 0
         stale = self.stale
-        for i, f in enumerate(fresh):
+        for i, f in enumerate(new):
             if f:
                 stale[i] = 0
             else:
@@ -117,7 +120,7 @@ class LinkMonitor:
         if lost:
             for j, s in enumerate(stale):
                 if s >= self.stale_cycles:
-                    raise LinkFault(f"no fresh reply for {s} cycles (replies late or lost)",
+                    raise LinkFault(f"no new reply for {s} cycles (replies lost)",
                                     self.joints[j])
             if self.in_window > self.limit:
                 n = self.window * len(self.joints)
@@ -131,6 +134,35 @@ class LinkMonitor:
                 "loss_fraction": self.lost / max(1, self.cycles * len(self.joints)),
                 "peak_window_loss_fraction": self.peak_in_window / n,
                 "window_cycles": self.window, "max_loss_fraction": self.max_fraction}
+
+
+def read_pose(bus: MotorBus, tries: int = 3, timeout_s: float = 0.05) -> list:
+    """Query every motor (disabled: no torque) until each has answered; WatchdogFault names
+    one that never did."""
+    for _ in range(tries):
+        states = bus.query(timeout_s)
+        if all(s.fresh for s in states):
+            return states
+    silent = next(j for j, s in zip(bus.joints, states) if not s.fresh)
+    raise WatchdogFault(f"no reply to {tries} pose queries ({timeout_s * 1e3:g} ms each) before enabling", silent)
+
+
+class ReplyCounter:
+    """Per joint, did a reading arrive since the last call (fresh or late)? From the drivers'
+    live reply counters."""
+
+    def __init__(self, bus: MotorBus):
+        self._stats = list(bus.stats.values())
+        self._seen = [st.replies for st in self._stats]
+
+    def new(self) -> np.ndarray:
+        seen = self._seen
+        out = np.empty(len(seen), bool)
+        for i, st in enumerate(self._stats):
+            r = st.replies
+            out[i] = r != seen[i]
+            seen[i] = r
+        return out
 
 
 @dataclass
@@ -160,6 +192,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     the LegCommand it returns is the command sent (e.g. one outside the limits)."""
     model = load_model(cfg)
     ctrl = controller_from_config(cfg, model, mode=mode, hops=hops)
+    seq = sequence_from_config(cfg, ctrl)
     period = 1.0 / cfg.control.rate_Hz
     n = len(cfg.joints)
     kf = kalman_from_config(cfg, period)
@@ -201,6 +234,10 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                        **(bus_kwargs or {}))
         with bus:
             try:
+                # Power-on: read the pose (motors still disabled) and refuse one the bring-up
+                # cannot start from, before any motor is enabled.
+                states = read_pose(bus)
+                seq.check(np.array([s.q_rad for s in states]))
                 states = bus.enable()
                 # The command that produced the torque a reply reports is the one in force BEFORE
                 # the command that reply answers: enable() left a zero-gain hold in force.
@@ -208,9 +245,10 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 hold = (q_a.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
                 in_force = last = sent = hold
                 kf.reset(np.array([s.tau_Nm for s in states]))
+                replies = ReplyCounter(bus)
                 cmds = None
                 with gc_paused():
-                    while not ctrl.done:
+                    while not seq.done:
                         t = clock.wait()
                         if clock.stats.consecutive_overruns >= max_overruns:
                             raise HopFault(f"{clock.stats.consecutive_overruns} cycles in a row started more "
@@ -219,16 +257,17 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             states = bus.cycle(cmds, timeout)
                             in_force, last = last, sent
                         clock.io_done()
-                        q_a, qdot_a, tau_meas, fresh = measured(states, n)
+                        q_a, qdot_a, tau_meas, _ = measured(states, n)
+                        new = replies.new()
                         if link_monitor and cmds is not None:
-                            links.update(fresh)
+                            links.update(new)
                         tau_model = driver_law_torque(*in_force, q_a, qdot_a)
-                        tau_hat = kf.step(tau_model, tau_meas, fresh)
+                        tau_hat = kf.step(tau_model, tau_meas, new)
                         np.maximum(peak_tau_hat, np.abs(tau_hat), out=peak_tau_hat)
                         J = model.foot_jacobian(q_a)
                         P_a = model.foot_position(q_a)
-                        data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, fresh, model.gravity_torques(q_a))
-                        cmd, info = ctrl.step(t, data)
+                        data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, new, model.gravity_torques(q_a))
+                        cmd, info = seq.step(t, data)
                         if fault_hook is not None:
                             cmd = fault_hook(clock.k - 1, t, cmd)
                         if info.phase != phase:
@@ -243,7 +282,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             tel.row(clock.k - 1, _row(t, clock, info, cmd, data, bus, compute_us))
                         if max_cycles is not None and clock.stats.cycles >= max_cycles:
                             break
-                # The hop is over: stand still until the context closes (damping, disable).
+                # The body rests on its stop, unloaded: the context damps, then disables.
             except BaseException as e:  # a fault, Ctrl-C, SIGTERM, a bug: log it, then the
                 record_fault(e)         # bus context stops the motors (damping, disable)
                 raise
@@ -258,6 +297,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 tel.event(t, clock.k, "done", "done")
             tel.close()
     summary = _summary(ctrl, clock, bus, error, rt, mode)
+    summary["sequence"] = seq.summary()
     summary["peak_tau_hat_Nm"] = {name: float(v) for name, v in zip(names, peak_tau_hat)}
     summary["fault_cycle"] = fault_cycle
     summary["fault_kind"] = None if error is None else type(error).__name__

@@ -20,8 +20,10 @@ Ground (point foot ``robot.foot_frame``, only if set), with penetration d = -z_f
 Hard stops at the URDF's joint limits, and on the slider at ``emulator.rig_floor_m`` (the rig's
 floor) and the URDF's upper limit: one-sided spring-dampers that never pull.
 
-The rig: with ``hold=True`` the body is held at its start height (``hop.h0_m``) by the rig, i.e.
-the slider is locked (a second, reduced Pinocchio model without it) until ``release()``.
+The rig: with ``hold=True`` the body is held at its start height (``hop.h0_m``) by the rig (a
+crane), i.e. the slider is locked (a second, reduced Pinocchio model without it) until
+``release()``: the emulator releases it once the leg carries ``emulator.rig_release_load_fraction``
+of the whole weight (``weight_N``) on the ground, as an operator unhooks a leg that stands.
 
 Reflected actuator inertia: ``rotor_inertia_kg_m2 * gear_ratio**2`` (+ ``robot.flywheel_kg_m2``)
 is the joint's armature, which ``aba`` includes.
@@ -37,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from hil.config import Config
+from hil.config import G, Config
 from hil.model import LegModel, load_model
 from sim_backend import kernel
 
@@ -196,6 +198,11 @@ class Plant:
 
     q_joint = q            # joint-map order, plain floats
     qdot_joint = qdot
+
+    @property
+    def weight_N(self) -> float:
+        """The whole leg's weight (body and links), N."""
+        return self.leg.mass_kg * G
 
     @property
     def z(self) -> float:

@@ -111,6 +111,8 @@ class Emulator:
         self.truth: TruthLog | None = None
         if truth_log is not None:
             self.truth = TruthLog(truth_log, columns(joints, self.plant.has_body, self.plant.has_foot))
+        # the rig (a crane) lets go once the leg carries this much of the whole weight
+        self._release_N = em.rig_release_load_fraction * self.plant.weight_N
         self.t_s = 0.0
         self.stats = EmulatorStats()
         self.finished = False          # an exit fault has fired
@@ -208,7 +210,7 @@ class Emulator:
         for d in devs:
             for aid, payload in d.tick(t, self.period_s):
                 self._emit(out, d, Out(d.channel, aid, payload), t, reply=False)
-        if plant.held and all(d.engaged for d in devs):
+        if plant.held and plant.grf_z_N >= self._release_N:   # the leg carries the body
             plant.release()
             self.stats.released_at_s = t
         if self.truth is not None:

@@ -1,10 +1,14 @@
-"""`hil demo`: the main job. Start the emulator, hop against it over a CAN bus, write the logs
-and the paper's figures, print the summary measured by the emulator.
+"""`hil demo`: the main job. Start the emulator, run the leg power-on to power-off against it
+over a CAN bus (bring-up, N hops, lowering), write the logs and the paper's figures, print
+what the emulator measured.
 
 With no bus arguments the emulator runs beside the controller on python-can's `virtual` bus
-(in this process, its own thread: nothing to set up). With `-i socketcan -c vcan0` it runs as
-its own process (`hil emulate`) on that bus, as on the test bench. Either way they share
-nothing but the bus, and lockstep makes the run deterministic on a loaded machine.
+(in this process, its own thread: nothing to set up), in lockstep: deterministic on a loaded
+machine. `--realtime` paces both with the wall clock, the emulator as its own process (`hil
+emulate`) on the `local` bus (drivers.localbus: UNIX sockets, nothing to set up), idle for
+`--idle` seconds first so the bring-up starts from wherever the leg has fallen. With `-i
+socketcan -c vcan0` (or any interface) the emulator is a process on that bus. Either way they
+share nothing but the bus.
 """
 
 from __future__ import annotations
@@ -18,21 +22,30 @@ from pathlib import Path
 
 
 def register(sub, common) -> None:
+    from hil.args import integer, real
+
     p = sub.add_parser("demo", parents=[common], help="emulated hop end to end, with figures (the main job)",
                        description=__doc__.splitlines()[0])
-    p.add_argument("--hops", metavar="N", type=int, default=5, help="number of hops (default 5)")
+    p.add_argument("--hops", metavar="N", type=integer(at_least=1), default=5, help="number of hops (default 5)")
     p.add_argument("-o", "--out", metavar="DIR", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--controller", choices=("compliant", "stiff"), default="compliant")
     p.add_argument("--realtime", action="store_true",
                    help="pace controller and emulator with the wall clock instead of lockstep")
+    p.add_argument("--idle", metavar="S", type=real(at_least=0.0, at_most=600.0), default=3.0,
+                   help="--realtime: the emulated leg lies idle this long (motors off) before the "
+                        "controller starts (default 3 s)")
+    p.add_argument("--settle", metavar="S", type=real(at_least=0.0, at_most=600.0), default=1.0,
+                   help="--realtime: the emulator goes on this long after the controller has "
+                        "stopped, so the truth log shows what the leg did (default 1 s)")
     p.set_defaults(func=run)
 
 
-def _spawn_emulator(args, cfg_path: str, truth: Path, lockstep: bool) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "sim_backend", "-i", args.interface, "--truth-log", str(truth)]
-    for c in args.channel or ():
+def _spawn_emulator(interface: str, channels: list[str], cfg_path: str | None, truth: Path,
+                    lockstep: bool) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "sim_backend", "-i", interface, "--truth-log", str(truth)]
+    for c in channels:
         cmd += ["-c", c]
-    if args.config:
+    if cfg_path:
         cmd += ["--config", cfg_path]
     if lockstep:
         cmd.append("--lockstep")
@@ -48,24 +61,22 @@ def _spawn_emulator(args, cfg_path: str, truth: Path, lockstep: bool) -> subproc
 
 def run(args) -> int:
     from hil.cli import bus_options
-    from hil.commands.hop import print_summary
+    from hil.commands.hop import print_summary, stop_message
     from hil.config import load_config
-    from hil.evaluate import evaluate_truth, torque_error
+    from hil.evaluate import evaluate_run, torque_error
     from hil.plots import plot_run
     from hil.run import run_hop
-    from hil.telemetry import read_log
+    from hil.telemetry import data_rows, read_log
 
-    if args.hops < 1:
-        raise ValueError("--hops must be at least 1")
     cfg = load_config(args.config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log_path, truth_path = out / "telemetry.csv", out / "truth.csv"
     lockstep = not args.realtime
-    in_process = args.interface in (None, "virtual") and not args.channel
+    default_bus = args.interface in (None, "virtual") and not args.channel
     emu_proc = None
     t0 = time.monotonic()
-    if in_process:
+    if default_bus and lockstep:
         from sim_backend.server import EmulatorThread
 
         channel = f"hil-demo-{os.getpid()}"
@@ -74,29 +85,41 @@ def run(args) -> int:
         emu = EmulatorThread(cfg, interface="virtual", channel_map=cmap, lockstep=lockstep,
                              truth_log=truth_path).start()
     else:
-        opts = bus_options(args, cfg)
-        interface, cmap = opts["interface"], opts["channel_map"]
-        emu_proc = _spawn_emulator(args, args.config, truth_path, lockstep)
+        if default_bus:   # real time: the emulator is its own process (no shared interpreter)
+            interface = "local"
+            cmap = {c: f"hil-demo-{os.getpid()}-{c}" for c in cfg.channels}
+        else:
+            opts = bus_options(args, cfg)
+            interface, cmap = opts["interface"], opts["channel_map"]
+        emu_proc = _spawn_emulator(interface, [f"{k}={v}" for k, v in cmap.items()] or list(args.channel or ()),
+                                   args.config, truth_path, lockstep)
     try:
+        if not lockstep:
+            time.sleep(args.idle)   # the leg lies as it falls: the bring-up starts from there
         result = run_hop(cfg, interface=interface, channel_map=cmap, mode=args.controller,
                          hops=args.hops, log_path=log_path, lockstep=lockstep, handle_signals=True)
+        if not lockstep:
+            time.sleep(args.settle)  # the leg goes on in real time after the last frame: log it
     finally:
-        if in_process:
+        if emu_proc is None:
             report = emu.stop()
         else:
             emu_proc.terminate()
             emu_proc.wait(10)
             report = None
     wall = time.monotonic() - t0
-    ev = evaluate_truth(str(truth_path))
     names = cfg.joint_names
     summary = dict(result.summary)
-    summary["emulator_truth"] = ev.as_dict()
-    summary["tau_hat_error"] = torque_error(str(log_path), str(truth_path), names)
+    log, truth = read_log(log_path), read_log(truth_path)
+    ran = len(data_rows(log)) > 1 and len(truth["t_s"]) > 1
+    ev = evaluate_run(log, truth, names) if ran else None
+    if ev is not None:
+        summary["emulator_truth"] = ev.as_dict()
+        summary["tau_hat_error"] = torque_error(log, truth, names, offset_s=ev.clock_offset_s)
     if report is not None:
         summary["emulator"] = {"emulated_s": report.emulated_s, "wall_s": report.wall_s,
                                "real_time_factor": report.real_time_factor}
-    figures = plot_run(read_log(log_path), out, names, read_log(truth_path))
+    figures = plot_run(log, out, names, truth) if ran else []
     summary["files"] = {"telemetry": str(log_path), "truth": str(truth_path), "figures": [str(f) for f in figures]}
     summary["wall_s"] = wall
     with open(out / "summary.json", "w") as f:
@@ -106,18 +129,31 @@ def run(args) -> int:
         print()
     else:
         print_summary(result.summary, False)
-        print("measured by the emulator (truth log):")
-        for i, h in enumerate(ev.hops, 1):
-            land = f"landing peak GRF {h.landing_peak_grf:.0f} N" if h.landing_peak_grf else "no landing"
-            print(f"  hop {i}: lift-off {h.liftoff_speed:.3f} m/s, apex rise {h.apex_rise:.3f} m, {land}"
-                  f"{', BOUNCED' if h.bounced else ''}")
-        print("  peak torque at take-off: " + ", ".join(f"{k} {v:.1f} N*m" for k, v in ev.peak_tau.items()))
-        print(f"  final standing height {ev.final_z:.4f} m")
-        te = summary["tau_hat_error"]
-        print("  tau_hat error (RMS over the run): " + ", ".join(
-            f"{j} {te[j]['all']['rms_Nm']:.2f} N*m (raw reading {te[j]['all']['raw_rms_Nm']:.2f})" for j in names))
-        print(f"files in {out}/: telemetry.csv, truth.csv, summary.json, " + ", ".join(Path(f).name for f in figures))
+        if ev is not None:
+            print_truth(ev, summary["tau_hat_error"], names)
+        print(f"files in {out}/: telemetry.csv, truth.csv, summary.json" + "".join(f", {Path(f).name}" for f in figures))
     if result.error is not None:
-        print(f"hil demo: stopped: {type(result.error).__name__}: {result.error}", file=sys.stderr)
+        print(f"hil demo: {stop_message(result.error, summary)}", file=sys.stderr)
         return 1
     return 0
+
+
+def print_truth(ev, tau_error: dict, names) -> None:
+    """What the emulator measured, stage by stage (evaluate_run)."""
+    peaks = lambda st: (", ".join(f"{j} {st.peak_qdot_rad_s[j]:.2f} rad/s {st.peak_tau_Nm[j]:.0f} N*m"  # noqa: E731
+                                  for j in st.peak_qdot_rad_s))
+    print("measured by the emulator (truth log):")
+    if ev.bringup is not None:
+        print(f"  bring-up {ev.bringup.duration_s:.2f} s (power-on to the first descent), peaks: {peaks(ev.bringup)}")
+    for i, h in enumerate(ev.hops, 1):
+        land = f"landing peak GRF {h.landing_peak_grf:.0f} N" if h.landing_peak_grf else "no landing"
+        print(f"  hop {i}: lift-off {h.liftoff_speed:.3f} m/s, apex rise {h.apex_rise:.3f} m, {land}"
+              f"{', BOUNCED' if h.bounced else ''}")
+    print("  peak torque at take-off: " + ", ".join(f"{k} {v:.1f} N*m" for k, v in ev.peak_tau.items()))
+    print(f"  standing height after the last landing {ev.stand_z_m:.4f} m")
+    if ev.lowering is not None:
+        print(f"  lowering {ev.lowering.duration_s:.2f} s, peaks: {peaks(ev.lowering)}")
+    print(f"  fastest fall after the last landing {ev.max_fall_speed_m_s:.3f} m/s; at rest at {ev.rest_z_m:.4f} m "
+          f"({ev.truth_after_log_s:.2f} s of truth after the controller's last cycle)")
+    print("  tau_hat error (RMS over the run): " + ", ".join(
+        f"{j} {tau_error[j]['all']['rms_Nm']:.2f} N*m (raw reading {tau_error[j]['all']['raw_rms_Nm']:.2f})" for j in names))

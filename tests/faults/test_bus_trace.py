@@ -153,11 +153,11 @@ def test_error_code_and_soft_limit_onsets():
 
 # --- the LinkMonitor ----------------------------------------------------------------------
 
-def test_late_replies_do_not_hide_from_the_freshness_watchdog():
+def test_a_joint_with_no_new_reading_for_the_watchdog_window_stops_the_run():
     mon = LinkMonitor(["a", "b"], stale_cycles=10)
     for _ in range(9):
-        mon.update([True, False])               # b's replies arrive, but never in time
-    with pytest.raises(LinkFault, match="no fresh reply for 10 cycles") as e:
+        mon.update([True, False])               # b: nothing new, not even late
+    with pytest.raises(LinkFault, match="no new reply for 10 cycles") as e:
         mon.update([True, False])
     assert e.value.joint == "b"
 

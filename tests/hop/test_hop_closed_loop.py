@@ -2,7 +2,9 @@
 
 The controller (hil.run.run_hop) and the emulated leg (sim_backend EmulatorThread) share only
 a python-can `virtual` channel; lockstep makes the runs deterministic on a loaded machine.
-Every figure is taken from the emulator's truth log, never from the controller's estimates.
+Every figure is taken from the emulator's truth log, never from the controller's estimates;
+the controller's telemetry only says when each stage ran (hil.evaluate.evaluate_run).
+The real-time run as separate processes is tests/hop/test_hop_realtime.py.
 """
 
 import uuid
@@ -11,7 +13,7 @@ import numpy as np
 import pytest
 
 from hil.config import load_config
-from hil.evaluate import evaluate_truth, torque_error
+from hil.evaluate import evaluate_run, torque_error
 from hil.run import run_hop
 from hil.telemetry import data_rows, read_log
 from sim_backend.server import EmulatorThread
@@ -28,7 +30,7 @@ def hop_run(tmp_path_factory, mode: str, hops: int):
         res = run_hop(cfg, interface="virtual", channel_map=cmap, mode=mode, hops=hops,
                       log_path=log, lockstep=True, handle_signals=False)
     assert res.error is None, res.error
-    return res, evaluate_truth(str(truth)), str(log), str(truth)
+    return res, evaluate_run(str(log), str(truth), cfg.joint_names), str(log), str(truth)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +53,17 @@ def test_five_continuous_hops_as_planned(compliant):
         assert not h.bounced
     apex = np.array([h.apex_rise for h in ev.hops])
     assert (apex.max() - apex.min()) / apex.mean() < 0.02
-    assert ev.final_z == pytest.approx(0.68, abs=0.01)
+    assert ev.stand_z_m == pytest.approx(0.68, abs=0.01)
+
+
+def test_the_run_starts_with_the_bring_up_and_ends_lowered_not_dropped(compliant):
+    res, ev, log, _ = compliant
+    cfg = load_config()
+    stages = [p for p, _, _ in res.summary["sequence"]["spans"]]
+    assert stages[:4] == ["move", "reach", "load", "stand"] and stages[-3:] == ["lower", "unload", "done"]
+    assert ev.max_fall_speed_m_s <= cfg.lowering.speed_max_m_s * 1.1       # planned: its peak
+    assert ev.rest_z_m == pytest.approx(cfg.emulator.rig_floor_m, abs=0.01)  # on the stand's stop
+    assert ev.bringup.peak_tau_Nm["hip"] < 100 and ev.lowering.peak_tau_Nm["knee"] < 850
 
 
 def test_peak_torques_match_the_paper(compliant):

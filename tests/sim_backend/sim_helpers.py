@@ -34,6 +34,16 @@ def with_joint(cfg, index: int = 0, **joint):
     return dataclasses.replace(cfg, joints=tuple(joints))
 
 
+def weight_torques(leg, q, fraction: float = 1.0) -> list[float]:
+    """Joint torques (joint side) that push the foot down with `fraction` of the whole weight and
+    hold the links: the feed-forward that makes the leg carry the body (the rig lets go at 0.9)."""
+    import numpy as np
+
+    q = np.asarray(q, float)
+    F = np.array([0.0, fraction * leg.mass_kg * 9.81])
+    return (-leg.foot_jacobian(q).T @ F + leg.gravity_torques(q)).tolist()
+
+
 def enter(emu, spec) -> list:
     return emu.handle(spec.motor_id, mit.Special.ENTER_MOTOR_MODE.frame, channel=spec.channel)
 

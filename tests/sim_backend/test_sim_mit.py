@@ -13,8 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sim_helpers import Host, command, enter, reply_of, variant, with_joint
+from sim_helpers import Host, command, enter, reply_of, variant, weight_torques, with_joint
 
+from drivers.motor import JointMap
 from drivers.protocols import mit
 from sim_backend.server import Emulator, EmulatorThread
 
@@ -129,20 +130,26 @@ def test_torque_saturates_at_the_actuator_peak(stand_cfgs):
     assert dev.t_em_Nm == pytest.approx(cfg.actuators["ak10-9/v2"].peak_torque_Nm, rel=1e-4)
 
 
-def test_rig_releases_when_every_motor_is_engaged(leg_cfg):
+def test_rig_releases_when_the_leg_carries_the_weight(leg_cfg):
     emu = manual(leg_cfg)
-    a, b = emu.specs
-    enter(emu, a), enter(emu, b)
-    command(emu, a, p=0.0, kp=0.0, kd=0.0, t=0.0)
-    command(emu, b, p=0.0, kp=0.0, kd=0.0, t=0.0)
-    emu.advance()
-    assert emu.plant.held                      # enabled, but zero gains: still held
-    command(emu, a, kd=1.0)
-    emu.advance()
-    assert emu.plant.held
-    command(emu, b, kd=1.0)
-    emu.advance()
-    assert not emu.plant.held and emu.stats.released_at_s == pytest.approx(3 * emu.period_s)
+    leg = emu.plant.leg
+    q0 = emu.plant.q_joint
+
+    def push(fraction):
+        for spec, t in zip(emu.specs, weight_torques(leg, q0, fraction)):
+            p, v, kp, kd, t_m = JointMap(spec).to_motor(q0[emu.specs.index(spec)], 0.0, 0.0, 20.0, t)
+            command(emu, spec, p=p, v=v, kp=kp, kd=kd, t=t_m)
+        for _ in range(20):
+            emu.advance()
+
+    for spec in emu.specs:
+        enter(emu, spec)
+    push(0.0)
+    assert emu.plant.held                      # enabled and commanded: the crane still holds it
+    push(0.7)
+    assert emu.plant.held and emu.plant.grf_z_N == pytest.approx(0.7 * emu.plant.weight_N, rel=0.05)
+    push(1.0)
+    assert not emu.plant.held and emu.stats.released_at_s > 40 * emu.period_s
 
 
 # --- timeout ---------------------------------------------------------------------------------

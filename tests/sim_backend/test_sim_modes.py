@@ -9,7 +9,7 @@ import math
 
 import pytest
 
-from sim_helpers import Host, unique_channel
+from sim_helpers import Host, unique_channel, weight_torques
 
 from drivers.bus import MotorBus
 from drivers.motor import JointCommand, JointMap
@@ -17,6 +17,15 @@ from drivers.protocols import mit
 from hil.config import G
 from sim_backend.server import Emulator, EmulatorThread, Offline, SimBus
 from sim_backend.truth import columns
+
+
+def stand_pose(emu) -> list[float]:
+    """The joint angles of standing at h0 with the foot sunk into the ground under the weight."""
+    import numpy as np
+
+    p = emu.plant
+    sink = p.weight_N / emu.cfg.emulator.ground_stiffness_N_per_m
+    return p.leg.inverse_kinematics(np.array([0.0, -(emu.cfg.hop.h0_m + sink)])).tolist()
 
 
 def stand_pd(emu_specs, q_d, kp=2000.0, kd=60.0, tau_ff=(0.0, 0.0)):
@@ -90,13 +99,15 @@ def test_offline_stands_the_leg_and_releases_the_rig(leg_cfg):
         specs = emu.specs
         off.cycle([(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame) for s in specs])
         q0 = emu.plant.q_joint
-        # joint PD around the standing pose, no feed-forward: it sags a little, then carries m g
-        frames = stand_pd(specs, q0, kp=3000.0, kd=80.0)
+        # joint PD around the standing pose, lengthened by what the ground gives under the
+        # weight, and the weight as feed-forward: the rig lets go as the leg takes the load
+        q_d = stand_pose(emu)
+        frames = stand_pd(specs, q_d, kp=3000.0, kd=80.0, tau_ff=weight_torques(emu.plant.leg, q_d))
         replies = []
         for _ in range(1500):
             replies = off.cycle(frames)
         assert len(replies) == len(specs)
-        assert emu.stats.released_at_s == pytest.approx(0.002)
+        assert 0.0 < emu.stats.released_at_s < 0.02
         assert not emu.plant.held and emu.plant.contact
         assert emu.plant.grf_z_N == pytest.approx(emu.plant.leg.mass_kg * G, rel=0.02)
         assert abs(emu.plant.zdot) < 0.01
@@ -112,8 +123,10 @@ def test_motorbus_runs_on_the_emulator_through_simbus(leg_cfg):
         q0 = [s.q_rad for s in states]
         true_q = emu.plant.q_joint
         assert q0 == pytest.approx(true_q, abs=2e-3)      # wire quantisation only
+        q_d = stand_pose(emu)
+        ff = weight_torques(emu.plant.leg, q_d)
         for _ in range(500):
-            states = bus.cycle([JointCommand(q0[i], 0.0, 3000.0, 80.0, 0.0) for i in range(2)])
+            states = bus.cycle([JointCommand(q_d[i], 0.0, 3000.0, 80.0, ff[i]) for i in range(2)])
         assert all(s.fresh for s in states)
         assert [s.q_rad for s in states] == pytest.approx(emu.plant.q_joint, abs=0.02)
         assert not emu.plant.held
@@ -185,7 +198,9 @@ def test_offline_step_equals_the_frame_path_bit_for_bit(leg_cfg):
     specs = b.emulator.specs
     maps = [JointMap(s) for s in specs]
     q0 = a.emulator.plant.q_joint
-    cmds = [JointCommand(q0[i] + 0.05 * (-1) ** i, 0.1, 3000.0, 80.0, 5.0) for i in range(2)]
+    q_d = stand_pose(a.emulator)
+    ff = weight_torques(a.emulator.plant.leg, q_d)
+    cmds = [JointCommand(q_d[i] + 0.01 * (-1) ** i, 0.1, 3000.0, 80.0, ff[i] + 5.0) for i in range(2)]
     frames = [(s.motor_id, mit.pack_command(*m.to_motor(c.q_d_rad, c.qdot_d_rad_s, c.kp_Nm_per_rad,
                                                         c.kd_Nm_s_per_rad, c.tau_ff_Nm),
                                             s.mit_ranges)[0]) for s, m, c in zip(specs, maps, cmds)]
