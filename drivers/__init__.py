@@ -15,7 +15,8 @@ Modules (each documents its final API in its docstring):
                                  the one place joint <-> motor conversion happens
     drivers.safety               SafetyConfig, clamp_command, shutdown_signals, Terminated
     drivers.bus                  MotorBus (python-can, one bus per channel), MotorStats,
-                                 BusStats, add_bus_arguments, channel_map
+                                 BusStats, StopReport / JointStop (what the safe stop reached),
+                                 add_bus_arguments, channel_map
 
 The codecs and ``drivers.motor`` import nothing from python-can; only ``drivers.bus``
 does.  Importing this package imports nothing else.

@@ -301,6 +301,27 @@ def describe_error_frame(msg: can.Message) -> str:
     return "error frame: " + (", ".join(parts) if parts else f"class 0x{cls:X}")
 
 
+class _Budget:
+    """How long the safe stop waits for replies: in wall time and in wait slices, so a process
+    descheduled past the deadline (a loaded host) still gives the drivers time to answer."""
+
+    __slots__ = ("t_end", "slices")
+
+    def __init__(self, t0: float, seconds: float) -> None:
+        self.t_end = t0 + seconds
+        self.slices = math.ceil(seconds / _STOP_WAIT_S)
+
+    def over(self, now: float) -> bool:
+        return now >= self.t_end and self.slices <= 0
+
+    def until(self, now: float) -> float:
+        """When to stop the next wait: the deadline, or past it one slice."""
+        return max(self.t_end, now + _STOP_WAIT_S)
+
+    def waited(self) -> None:
+        self.slices -= 1
+
+
 def _to_message(f: Frame) -> can.Message:
     if f.is_remote:
         return can.Message(arbitration_id=f.arbitration_id, is_extended_id=False,
@@ -873,17 +894,18 @@ class MotorBus:
             for m in self._motors:
                 m.mode, m.ack, m.next_send = Mode.DAMPING, "damping", t0
             damping = lambda m: m.adapter.damping_frames(m.kd_damp)  # noqa: E731
-            t_hold, t_acks = t0 + sf.damp_hold_s, t0 + sf.stop_ack_timeout_s
+            t_hold, acks = t0 + sf.damp_hold_s, _Budget(t0, sf.stop_ack_timeout_s)
             while True:
                 now = self._stop_send(self._motors, damping, "damping", sf.damp_resend_s)
                 if pending:
                     report.cut_short_by = signal.Signals(pending[0]).name
                     break
                 acked = all(m.stop.damped_ack for m in self._motors)
-                if now >= t_hold and (acked or now >= t_acks):
+                if now >= t_hold and (acked or acks.over(now)):
                     break  # a short hold still waits (bounded) for the damping's replies
-                self._stop_wait(min(t_hold if now < t_hold else t_acks,
+                self._stop_wait(min(t_hold if now < t_hold else acks.until(now),
                                     min(m.next_send for m in self._motors)))
+                acks.waited()
         except Exception as e:  # a bug must not skip the disable
             self.close_errors.append(f"damping: {type(e).__name__}: {e}")
         t1 = _monotonic()
@@ -892,16 +914,17 @@ class MotorBus:
             for m in self._motors:
                 m.ack, m.next_send, m.sends_left = "disable", t1, sf.stop_attempts
             interval = sf.stop_ack_timeout_s / sf.stop_attempts
-            t_end = t1 + sf.stop_ack_timeout_s
+            acks = _Budget(t1, sf.stop_ack_timeout_s)
             disable = lambda m: m.adapter.disable_frames()  # noqa: E731
             while True:
                 todo = [m for m in self._motors if not m.stop.disabled_ack and m.sends_left > 0]
                 now = self._stop_send(todo, disable, "disable", interval)
                 waiting = [m for m in self._motors if not m.stop.disabled_ack]
-                if not waiting or now >= t_end:
+                if not waiting or acks.over(now):
                     break
                 due = [m.next_send for m in waiting if m.sends_left > 0]
-                self._stop_wait(min([t_end, *due]))
+                self._stop_wait(min([acks.until(now), *due]))
+                acks.waited()
         except Exception as e:
             self.close_errors.append(f"disable: {type(e).__name__}: {e}")
         for m in self._motors:

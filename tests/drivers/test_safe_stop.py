@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import time
 
 import can
 import pytest
@@ -194,6 +195,28 @@ def test_a_motor_that_can_never_be_reached_does_not_stop_the_others(peers, chann
     peer.stop()
     assert stop_frames(peer, 1) == []
     assert damped_then_disabled(stop_frames(peer, 2))
+
+
+def test_a_host_descheduled_past_the_deadline_still_waits_for_the_confirmations(peers, channel,
+                                                                               monkeypatch):
+    """The wait for the disable's confirmation is a budget of wall time and of wait slices: a
+    process that wakes up past the deadline (a loaded host) still gives the drivers time."""
+    peer, mb = two_motors(peers, channel, safety=SafetyConfig(damp_hold_s=0.0))
+    run_a_little(mb)
+    stalled = [0.0]
+    monkeypatch.setattr(bus_module, "_monotonic", lambda: time.monotonic() + stalled[0])
+    send = MotorBus._stop_send
+
+    def send_then_stall(self, motors, frames_of, what, interval_s):
+        now = send(self, motors, frames_of, what, interval_s)
+        if what == "disable" and motors:
+            stalled[0] += 1.0       # a second gone before the process runs again
+            return bus_module._monotonic()
+        return now
+
+    monkeypatch.setattr(MotorBus, "_stop_send", send_then_stall)
+    mb.close()
+    assert mb.stop_report.ok, mb.stop_report.message()
 
 
 # -- close(): a signal before the deferral is in place does not skip the stop --------------
