@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import re
 import sys
 from pathlib import Path
 
@@ -13,18 +12,6 @@ from drivers.safety import SafetyConfig
 from hil.config import ConfigError, load_config
 
 ROOT = Path(__file__).resolve().parents[2]
-LEG = ROOT / "config" / "leg.toml"
-
-
-def leg_variant(tmp_path: Path, key: str, value: str) -> Path:
-    """config/leg.toml with one `key = value` line changed (its files referred to absolutely)."""
-    text, n = re.subn(rf"(?m)^{key}\s*=.*$", f"{key} = {value}", LEG.read_text())
-    assert n == 1, key
-    text = re.sub(r'(?m)^(urdf|actuators)(\s*=\s*)"([^"]+)"',
-                  lambda m: f'{m[1]}{m[2]}"{(LEG.parent / m[3]).as_posix()}"', text)
-    path = tmp_path / "leg.toml"
-    path.write_text(text)
-    return path
 
 
 def test_the_drives_timeout_is_on_and_outlasts_the_damping_re_sends():
@@ -33,10 +20,10 @@ def test_the_drives_timeout_is_on_and_outlasts_the_damping_re_sends():
     assert t >= 2 * SafetyConfig().damp_resend_s and t >= 2 / cfg.control.rate_Hz
 
 
-def test_a_drive_timeout_shorter_than_the_re_sends_is_refused(tmp_path):
+def test_a_drive_timeout_shorter_than_the_re_sends_is_refused(leg_variant):
     with pytest.raises(ConfigError, match=r"emulator\.command_timeout_s \(0\.005\) must be 0 \(off\) or at least"):
-        load_config(leg_variant(tmp_path, "command_timeout_s", "0.005"))
-    assert load_config(leg_variant(tmp_path, "command_timeout_s", "0.0")).emulator.command_timeout_s == 0.0
+        load_config(leg_variant(command_timeout_s="0.005"))
+    assert load_config(leg_variant(command_timeout_s="0.0")).emulator.command_timeout_s == 0.0
 
 
 def test_the_hold_covers_the_measured_settle_time():

@@ -8,69 +8,57 @@ the same code `hil faults --vcan vcan0` runs."""
 
 from __future__ import annotations
 
-import re
 import subprocess
-from pathlib import Path
 
 import pytest
 
+from hil.config import load_config
 from hil.faults import case, run_vcan_case
 
 WATCHDOG = 10
-HOLD_S = 0.05      # a short safe-stop hold keeps these fast (bench/bench_safe_stop.py is about the hold)
 JOINTS = ["hip_pitch", "knee"]
 
 
-@pytest.fixture(scope="module")
-def short_hold_config(tmp_path_factory) -> Path:
-    """config/leg.toml with control.safe_stop_damp_s = HOLD_S (its files referred to absolutely)."""
-    src = Path(__file__).resolve().parents[2] / "config" / "leg.toml"
-    text, n = re.subn(r"(?m)^safe_stop_damp_s\s*=.*$", f"safe_stop_damp_s = {HOLD_S}", src.read_text())
-    assert n == 1
-    text = re.sub(r'(?m)^(urdf|actuators)(\s*=\s*)"([^"]+)"',
-                  lambda m: f'{m[1]}{m[2]}"{(src.parent / m[3]).as_posix()}"', text)
-    path = tmp_path_factory.mktemp("config") / "leg-short-hold.toml"
-    path.write_text(text)
-    return path
-
-
 def run(key, vcan_channel, tmp_path, python, cfg_path):
+    """One case with a short safe-stop hold (tests/conftest.py's short_hold_leg): fast, and the
+    hold is bench/bench_safe_stop.py's subject, not these tests'."""
     r = run_vcan_case(case(key), vcan_channel, cfg_path=cfg_path, workdir=tmp_path, python=python)
     assert r.ok, (r.problems, r.extra)
     assert r.rows_lost == 0
+    r.extra["hold_s"] = load_config(cfg_path).control.safe_stop_damp_s
     return r
 
 
 def check_safe_stop(r, unacknowledged=()):
     assert r.damped_after is not None and r.damped_after <= 2
-    assert r.hold_ms is not None and r.hold_ms >= HOLD_S * 1e3 - 1
+    assert r.hold_ms is not None and r.hold_ms >= r.extra["hold_s"] * 1e3 - 1
     assert r.not_acknowledged == list(unacknowledged)   # and the stop report agrees (r.ok)
 
 
 @pytest.mark.parametrize("key,kind,code", [("vcan-sigint", "KeyboardInterrupt", 130),
                                            ("vcan-sigterm", "Terminated", 143)])
-def test_signal_to_the_controller_process(vcan_channel, tmp_path, python, short_hold_config, key, kind,
+def test_signal_to_the_controller_process(vcan_channel, tmp_path, python, short_hold_leg, key, kind,
                                           code):
-    r = run(key, vcan_channel, tmp_path, python, short_hold_config)
+    r = run(key, vcan_channel, tmp_path, python, short_hold_leg)
     assert r.detected_by.startswith(kind + ":")
     assert r.extra["exit_status"] == code
     assert 1 <= r.detected_after <= 2          # caught in the cycle it arrived in (or the next)
     check_safe_stop(r)
 
 
-def test_emulator_process_killed(vcan_channel, tmp_path, python, short_hold_config):
-    r = run("emulator-killed", vcan_channel, tmp_path, python, short_hold_config)
+def test_emulator_process_killed(vcan_channel, tmp_path, python, short_hold_leg):
+    r = run("emulator-killed", vcan_channel, tmp_path, python, short_hold_leg)
     assert r.detected_by.startswith("WatchdogFault:")
     assert r.detected_after == WATCHDOG
     check_safe_stop(r, unacknowledged=JOINTS)   # sent, and seen on vcan0, though no one obeys
     assert "not confirmed" in r.extra["stderr"][0] and "knee (ID 2" in r.extra["stderr"][0]
 
 
-def test_interface_going_away(vcan_channel, vcan_link, tmp_path, python, short_hold_config):
+def test_interface_going_away(vcan_channel, vcan_link, tmp_path, python, short_hold_leg):
     """Nothing can leave a downed interface: the controller detects it at the next send, the log
     ends with the fault, and the summary says the safe stop could not reach the motors (the
     drivers' own command timeout is all that is left: see the README's note)."""
-    r = run("vcan-down", vcan_channel, tmp_path, python, short_hold_config)
+    r = run("vcan-down", vcan_channel, tmp_path, python, short_hold_leg)
     assert r.detected_by.startswith("BusFault:")
     assert 1 <= r.detected_after <= 3
     assert r.extra["close_errors"]

@@ -1,0 +1,40 @@
+"""Fixtures for every test layer: config files that differ from the default leg in a few keys,
+for tests that run `hil` or the emulator as processes (in-process tests change the loaded Config
+instead: dataclasses.replace / model_copy)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Callable
+
+import pytest
+
+LEG = Path(__file__).resolve().parents[1] / "config" / "leg.toml"
+SHORT_HOLD_S = 0.05   # a safe-stop hold for tests of the hop, not of the hold (bench/bench_safe_stop.py)
+
+
+def write_leg_variant(directory: Path, **values: str) -> Path:
+    """config/leg.toml with each `key = value` line given here replaced (keys unique in the file),
+    its URDF and catalogue referred to by absolute path; the file's path."""
+    text = LEG.read_text()
+    for key, value in values.items():
+        text, n = re.subn(rf"(?m)^{key}\s*=.*$", f"{key} = {value}", text)
+        assert n == 1, f"{LEG}: {n} lines set {key}"
+    text = re.sub(r'(?m)^(urdf|actuators)(\s*=\s*)"([^"]+)"',
+                  lambda m: f'{m[1]}{m[2]}"{(LEG.parent / m[3]).as_posix()}"', text)
+    path = directory / "leg.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture
+def leg_variant(tmp_path: Path) -> Callable[..., Path]:
+    """Factory: ``leg_variant(key="value", ...)`` -> a variant of config/leg.toml (see above)."""
+    return lambda **values: write_leg_variant(tmp_path, **values)
+
+
+@pytest.fixture(scope="session")
+def short_hold_leg(tmp_path_factory) -> Path:
+    """config/leg.toml with control.safe_stop_damp_s = SHORT_HOLD_S."""
+    return write_leg_variant(tmp_path_factory.mktemp("leg"), safe_stop_damp_s=str(SHORT_HOLD_S))
