@@ -3,7 +3,8 @@
 Each subcommand lives in its own module that exposes `register(subparsers, common)`: it adds
 its parser (with `parents=[common]` when it talks to a bus) and sets `func=run(args) -> int`.
 `main(argv)` parses a list (tests pass argv lists), runs the function, and turns the package's
-own errors into a one-line message and a non-zero exit status: no tracebacks for bad input.
+own errors into a one-line message and a non-zero exit status: no tracebacks for bad input. A bad
+argument is one line and exit status 2, from argparse (hil.args) or from the command's own checks.
 """
 
 from __future__ import annotations
@@ -43,14 +44,28 @@ def bus_options(args, cfg) -> dict:
     """MotorBus keyword arguments from the command line and the config: the interface (the
     config's bus.interface unless -i), the channel renames (-c), the bitrate (-b)."""
     from drivers.bus import channel_map
+    from hil.args import UsageError
 
-    return {"interface": args.interface or cfg.bus.interface,
-            "channel_map": channel_map(args.channel, cfg.channels),
-            "bitrate": args.bitrate}
+    try:
+        cmap = channel_map(args.channel, cfg.channels)
+    except ValueError as e:  # a -c that does not fit the joint map
+        raise UsageError(str(e)) from None
+    return {"interface": args.interface or cfg.bus.interface, "channel_map": cmap, "bitrate": args.bitrate}
+
+
+def check_bus_arguments(args) -> None:
+    """The shared bus arguments (defined in drivers.bus) checked like the others."""
+    from hil.args import UsageError
+
+    bitrate = getattr(args, "bitrate", None)
+    if bitrate is not None and bitrate <= 0:
+        raise UsageError(f"-b/--bitrate: must be > 0 bit/s, got {bitrate}")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hil", description=__doc__.splitlines()[0])
+    from hil.args import Parser
+
+    parser = Parser(prog="hil", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     common = bus_arguments()
     for name in SUBCOMMAND_MODULES:
@@ -80,6 +95,7 @@ def quiet_library_logs() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from hil.args import UsageError
     from hil.errors import one_line_error
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -88,12 +104,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not argv:
         parser.print_help(sys.stderr)
         return errno.EINVAL
-    args = parser.parse_args(argv)
+    prog = "hil"
+    try:
+        args, extra = parser.parse_known_args(argv)
+        prog = f"hil {args.command}" if args.command else prog
+        if extra:  # the subcommand's, not the top-level parser's
+            raise UsageError(f"unrecognized arguments: {' '.join(extra)}", prog)
+        check_bus_arguments(args)
+    except UsageError as e:
+        print(f"{e.prog or prog}: {e}", file=sys.stderr)
+        return 2
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return errno.EINVAL
     try:
         return int(args.func(args) or 0)
+    except UsageError as e:
+        print(f"hil {args.command}: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130

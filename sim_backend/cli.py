@@ -18,10 +18,12 @@ import json
 import signal
 import sys
 
-from sim_backend.faults import FaultSpecError, parse_fault
+from sim_backend.faults import parse_fault
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
+    from hil.args import POSITIVE, new_file
+
     p = subparsers.add_parser(
         "emulate", parents=[common],
         help="run the emulated leg (Pinocchio dynamics + motor drivers) on a CAN bus",
@@ -31,12 +33,12 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="advance one control period when every motor has received a frame "
                         "(deterministic on a loaded machine) instead of with the wall clock")
-    p.add_argument("--truth-log", metavar="FILE", default=None,
+    p.add_argument("--truth-log", metavar="FILE", type=new_file, default=None,
                    help="write the true state (CSV, one row per control period) to FILE")
     p.add_argument("--fault", metavar="SPEC", action="append", default=[],
                    help="inject a fault (repeatable): drop=0.05, delay=0.003, silent@1.2, "
                         "error=overtemp@1.0, stuck@1.0, exit@1.5; KIND[=VALUE][@T][:JOINT]")
-    p.add_argument("--duration", metavar="S", type=float, default=None,
+    p.add_argument("--duration", metavar="S", type=POSITIVE, default=None,
                    help="stop after S seconds of emulated time (default: run until stopped)")
     p.set_defaults(func=run)
 
@@ -59,8 +61,6 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     joints = list(cfg.joint_names)
     faults = [parse_fault(s, joints) for s in args.fault]
-    if args.duration is not None and not args.duration > 0:
-        raise FaultSpecError(f"--duration {args.duration:g}: must be > 0 seconds")
     cmap = _channel_map(args.channel, cfg)
     interface = args.interface or cfg.bus.interface
     emu = Emulator(cfg, channel_map=cmap, lockstep=args.lockstep, faults=faults,

@@ -22,18 +22,22 @@ RATES = (500.0, 1000.0, 2000.0)
 
 
 def register(sub, common) -> None:
+    from hil.args import POSITIVE, comma_list, integer, new_file
+
     # No shared bus arguments: the bench makes its own buses (see --transport).
     p = sub.add_parser("bench", help="measure the control loop against the bus limit",
                        description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="5 s per case instead of 60 s")
-    p.add_argument("--duration", metavar="S", type=float, default=None, help="seconds per case")
+    p.add_argument("--duration", metavar="S", type=POSITIVE, default=None, help="seconds per case")
     p.add_argument("--transport", choices=("auto", "vcan", "udp-netns"), default="auto",
                    help="vcan: SocketCAN vcan0..3; udp-netns: python-can udp_multicast in a private "
                         "network namespace with loopback only (needs root); auto: vcan if it exists")
-    p.add_argument("--rates", metavar="HZ", default=None, help="comma-separated rates (default 500,1000,2000)")
-    p.add_argument("--cases", metavar="N", default=None, help="comma-separated case numbers (1: 2 motors, 2: 12 motors)")
+    p.add_argument("--rates", metavar="HZ", type=comma_list(POSITIVE), default=RATES,
+                   help="comma-separated rates (default 500,1000,2000)")
+    p.add_argument("--cases", metavar="N", type=comma_list(integer(1, len(CASES))), default=None,
+                   help="comma-separated case numbers (1: 2 motors, 2: 12 motors)")
     p.add_argument("--no-loop", action="store_true", help="component figures only")
-    p.add_argument("--json", dest="json_file", metavar="FILE", default=None,
+    p.add_argument("--json", dest="json_file", metavar="FILE", type=new_file, default=None,
                    help="also write all figures as JSON to FILE")
     p.set_defaults(func=run)
 
@@ -63,8 +67,8 @@ def run(args) -> int:
     except ImportError as e:
         raise CommandError(f"hil bench needs the bench extra: pip install -e '.[bench]' ({e.name} missing)") from None
     duration = args.duration or (5.0 if args.quick else 60.0)
-    rates = tuple(float(r) for r in args.rates.split(",")) if args.rates else RATES
-    cases = [CASES[int(i) - 1] for i in args.cases.split(",")] if args.cases else CASES
+    rates = args.rates
+    cases = [CASES[i - 1] for i in args.cases] if args.cases else CASES
     loops: list[dict] = []
     kind = None
     if not args.no_loop:

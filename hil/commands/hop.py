@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 
 def register(sub, common) -> None:
+    from hil.args import integer, log_file, real
+
     p = sub.add_parser("hop", parents=[common], help="run N hops (real leg or emulator)",
                        description="Enable the motors, hop N times with the paper's compliant "
                                    "controller (or the stiff baseline), stop them safely, and "
                                    "print a summary. Needs --yes: it moves the leg.")
-    p.add_argument("--hops", metavar="N", type=int, default=None, help="number of hops (default: the config's hop.hops)")
-    p.add_argument("--log", metavar="FILE", default=None, help="telemetry CSV, one row per cycle")
-    p.add_argument("--log-every", metavar="CYCLES", type=int, default=1,
+    p.add_argument("--hops", metavar="N", type=integer(at_least=1), default=None,
+                   help="number of hops (default: the config's hop.hops)")
+    p.add_argument("--log", metavar="FILE", type=log_file, default=None, help="telemetry CSV, one row per cycle")
+    p.add_argument("--log-every", metavar="CYCLES", type=integer(at_least=1), default=1,
                    help="log every Nth cycle (5 at 1 kHz logs every 5 ms, as the paper)")
     p.add_argument("--controller", choices=("compliant", "stiff"), default="compliant",
                    help="compliant: impedance + hybrid force/position (the paper); stiff: the baseline")
@@ -21,9 +25,9 @@ def register(sub, common) -> None:
                    help="no wall clock: wait for every reply (only against `hil emulate --lockstep`)")
     p.add_argument("--realtime", action="store_true",
                    help="ask for SCHED_FIFO (needs the privilege); the summary says what was granted")
-    p.add_argument("--cpu", metavar="N", type=int, default=None,
+    p.add_argument("--cpu", metavar="N", type=integer(at_least=0), default=None,
                    help="with --realtime: pin the controller to CPU N (keep the emulator on another)")
-    p.add_argument("--reply-timeout", metavar="S", type=float, default=None,
+    p.add_argument("--reply-timeout", metavar="S", type=real(above=0, at_most=10), default=None,
                    help="how long a cycle waits for its replies (default: the config's "
                         "control.reply_timeout_s; 2 s with --lockstep)")
     p.add_argument("--yes", action="store_true", help="confirm: this moves the leg")
@@ -42,15 +46,19 @@ def confirm(args, what: str) -> None:
 
 
 def run(args) -> int:
+    from hil.args import UsageError
     from hil.cli import bus_options
-    from hil.config import ConfigError, load_config
+    from hil.config import load_config
     from hil.run import run_hop
 
+    if args.cpu is not None:
+        if not args.realtime:
+            raise UsageError(f"--cpu {args.cpu}: needs --realtime")
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        if args.cpu not in cpus:
+            raise UsageError(f"--cpu {args.cpu}: not a CPU this process may run on "
+                             f"({', '.join(map(str, cpus)) or 'none known'})")
     cfg = load_config(args.config)
-    if args.hops is not None and args.hops < 1:
-        raise ConfigError("--hops must be at least 1")  # one line, like a config error
-    if args.reply_timeout is not None and not 0 < args.reply_timeout <= 10:
-        raise ConfigError(f"--reply-timeout {args.reply_timeout:g}: must be > 0 and <= 10 seconds")
     opts = bus_options(args, cfg)
     chans = ", ".join(opts["channel_map"].get(c, c) for c in cfg.channels)
     confirm(args, f"hil hop: enables {len(cfg.joints)} motors on {opts['interface']} {chans} and hops "

@@ -10,12 +10,15 @@ import numpy as np
 
 
 def register(sub, common) -> None:
+    from hil.args import POSITIVE, new_file
+
     p = sub.add_parser("plan", parents=[common], help="plan a hop (minimum jerk) and report it",
                        description="Plan the hop of the config (take-off P1->P2->P3, flight, landing "
                                    "P4->P5) and report phases, apex and the planned joint torques.")
-    p.add_argument("--csv", metavar="FILE", help="write t,phase,z,zdot,zddot,zdddot sampled every --dt")
-    p.add_argument("--dt", metavar="S", type=float, default=0.005, help="CSV sample period (default 0.005 s, as the paper logs)")
-    p.add_argument("--plot", metavar="FILE.png", help="draw z, zdot, zddot with phase bands")
+    p.add_argument("--csv", metavar="FILE", type=new_file, help="write t,phase,z,zdot,zddot,zdddot sampled every --dt")
+    p.add_argument("--dt", metavar="S", type=POSITIVE, default=0.005,
+                   help="CSV sample period (default 0.005 s, as the paper logs)")
+    p.add_argument("--plot", metavar="FILE.png", type=new_file, help="draw z, zdot, zddot with phase bands")
     p.set_defaults(func=run)
 
 
@@ -61,8 +64,6 @@ def run(args) -> int:
     plan = plan_hop(HopParams.from_config(cfg.hop))
     summary = plan_summary(cfg, plan)
     if args.csv:
-        if not args.dt > 0:
-            raise ValueError("--dt must be positive")
         t = np.round(np.arange(0.0, plan.t_end + 1e-12, args.dt), 9)
         s = plan.sample(t)
         with open(args.csv, "w") as f:

@@ -40,6 +40,9 @@ HELP = {
 
 
 def register(sub, common) -> None:
+    from hil.args import FINITE, NON_NEGATIVE, POSITIVE, existing_file, integer, new_file, real
+    from hil.diag.common import id_list
+
     def add(name, func, description, **kw):
         p = sub.add_parser(name, parents=[common], help=HELP[name], description=description,
                            formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
@@ -50,16 +53,16 @@ def register(sub, common) -> None:
             "exit-motor-mode frame; ODrive: listen for heartbeats, and an encoder-estimates "
             "request) and list who answers. Works without the joint map: IDs that are in it "
             "are shown with their joint name and joint-side values.")
-    p.add_argument("--ids", metavar="IDS", default="1-32", help="IDs to try (default 1-32)")
+    p.add_argument("--ids", metavar="IDS", type=id_list, default="1-32", help="IDs to try (default 1-32)")
     p.add_argument("--protocol", choices=("mit", "odrive"), action="append",
                    help="protocol to scan for (repeatable; default: those of the joint map)")
     p.add_argument("--actuator", metavar="NAME",
                    help="catalogue entry whose MIT ranges decode IDs not in the joint map")
-    p.add_argument("--master-id", metavar="ID", type=int,
+    p.add_argument("--master-id", metavar="ID", type=integer(0, 0x7FF),
                    help="MIT reply (master) ID (default: the joint map's, else 0)")
-    p.add_argument("--timeout", metavar="S", type=float, default=0.05,
+    p.add_argument("--timeout", metavar="S", type=POSITIVE, default=0.05,
                    help="MIT: wait for late replies after the last ID (default 0.05 s)")
-    p.add_argument("--listen", metavar="S", type=float, default=0.3,
+    p.add_argument("--listen", metavar="S", type=POSITIVE, default=0.3,
                    help="ODrive: listen for heartbeats this long (default 0.3 s)")
 
     p = add("status", run_status, "Query each joint once (query frames only: nothing is "
@@ -70,9 +73,9 @@ def register(sub, common) -> None:
     p = add("monitor", run_monitor, "Query the joints at --rate and redraw a table until "
             "Ctrl-C (query frames only: nothing is enabled).")
     p.add_argument("ids", nargs="?", metavar="IDS", help="joints or motor IDs (default: all)")
-    p.add_argument("--rate", metavar="HZ", type=float, default=50.0,
+    p.add_argument("--rate", metavar="HZ", type=POSITIVE, default=50.0,
                    help="query rate (default 50 Hz)")
-    p.add_argument("--duration", metavar="S", type=float, default=None,
+    p.add_argument("--duration", metavar="S", type=POSITIVE, default=None,
                    help="stop after S seconds (default: run until Ctrl-C)")
     add_timeout(p, 0.005)
 
@@ -80,12 +83,12 @@ def register(sub, common) -> None:
             "damping only by default, or position hold at the present angle with --kp. The "
             "motor is enabled only while this command runs.")
     p.add_argument("joint", metavar="ID", help="joint name or motor ID")
-    p.add_argument("--kp", metavar="N*M/RAD", type=float, help="position hold gain (default 0)")
-    p.add_argument("--kd", metavar="N*M*S/RAD", type=float,
+    p.add_argument("--kp", metavar="N*M/RAD", type=NON_NEGATIVE, help="position hold gain (default 0)")
+    p.add_argument("--kd", metavar="N*M*S/RAD", type=NON_NEGATIVE,
                    help="damping gain (default: damping_kd_Nm_s_per_rad of the joint)")
-    p.add_argument("--duration", metavar="S", type=float, default=None,
+    p.add_argument("--duration", metavar="S", type=POSITIVE, default=None,
                    help="stop after S seconds (default: until Ctrl-C)")
-    p.add_argument("--rate", metavar="HZ", type=float, default=200.0,
+    p.add_argument("--rate", metavar="HZ", type=POSITIVE, default=200.0,
                    help="command rate (default 200 Hz)")
     add_timeout(p)
     add_yes(p)
@@ -105,18 +108,18 @@ def register(sub, common) -> None:
             "(quintic) path whose peak velocity is at most --max-vel, then hold it there. "
             "Targets outside the joint's soft limits are refused.")
     p.add_argument("joint", metavar="ID", help="joint name or motor ID")
-    p.add_argument("--to", metavar="RAD", type=float, required=True, help="target joint angle")
-    p.add_argument("--max-vel", metavar="RAD/S", type=float, default=None,
+    p.add_argument("--to", metavar="RAD", type=FINITE, required=True, help="target joint angle")
+    p.add_argument("--max-vel", metavar="RAD/S", type=POSITIVE, default=None,
                    help="peak velocity (default min(1, qdot_max_rad_s))")
-    p.add_argument("--kp", metavar="N*M/RAD", type=float,
+    p.add_argument("--kp", metavar="N*M/RAD", type=NON_NEGATIVE,
                    help="position gain (default: [joint_control] k_pq_Nm_per_rad)")
-    p.add_argument("--kd", metavar="N*M*S/RAD", type=float,
+    p.add_argument("--kd", metavar="N*M*S/RAD", type=NON_NEGATIVE,
                    help="damping gain (default: [joint_control] k_dq_Nm_s_per_rad)")
-    p.add_argument("--hold", metavar="S", type=float, default=None,
+    p.add_argument("--hold", metavar="S", type=NON_NEGATIVE, default=None,
                    help="hold the target this long (default: until Ctrl-C)")
-    p.add_argument("--max-error", metavar="RAD", type=float, default=0.2,
+    p.add_argument("--max-error", metavar="RAD", type=POSITIVE, default=0.2,
                    help="stop if |q_d - q| exceeds this (default 0.2 rad)")
-    p.add_argument("--rate", metavar="HZ", type=float, default=200.0,
+    p.add_argument("--rate", metavar="HZ", type=POSITIVE, default=200.0,
                    help="command rate (default 200 Hz)")
     add_timeout(p)
     add_yes(p)
@@ -136,36 +139,36 @@ def register(sub, common) -> None:
         p.add_argument("joint", metavar="ID", help="joint name or motor ID")
         p.add_argument("--mode", choices=("position", "torque"), default="position")
         if name == "step":
-            p.add_argument("--size", metavar="RAD|N*M", type=float, default=0.1,
+            p.add_argument("--size", metavar="RAD|N*M", type=real(nonzero=True), default=0.1,
                            help="step size (rad; N*m with --mode torque; default 0.1)")
-            p.add_argument("--pre", metavar="S", type=float, default=0.3,
+            p.add_argument("--pre", metavar="S", type=POSITIVE, default=0.3,
                            help="hold before the step (default 0.3 s)")
-            p.add_argument("--duration", metavar="S", type=float, default=1.0,
+            p.add_argument("--duration", metavar="S", type=POSITIVE, default=1.0,
                            help="record after the step (default 1 s)")
         else:
-            p.add_argument("--amplitude", metavar="RAD|N*M", type=float, default=0.05,
+            p.add_argument("--amplitude", metavar="RAD|N*M", type=POSITIVE, default=0.05,
                            help="amplitude (rad; N*m with --mode torque; default 0.05)")
-            p.add_argument("--f0", metavar="HZ", type=float, default=0.5,
+            p.add_argument("--f0", metavar="HZ", type=POSITIVE, default=0.5,
                            help="start frequency (default 0.5 Hz)")
-            p.add_argument("--f1", metavar="HZ", type=float, default=20.0,
+            p.add_argument("--f1", metavar="HZ", type=POSITIVE, default=20.0,
                            help="end frequency (default 20 Hz)")
-            p.add_argument("--duration", metavar="S", type=float, default=10.0,
+            p.add_argument("--duration", metavar="S", type=POSITIVE, default=10.0,
                            help="sweep duration (default 10 s)")
-        p.add_argument("--kp", metavar="N*M/RAD", type=float,
+        p.add_argument("--kp", metavar="N*M/RAD", type=NON_NEGATIVE,
                        help="position gain (position mode; default: [joint_control])")
-        p.add_argument("--kd", metavar="N*M*S/RAD", type=float,
+        p.add_argument("--kd", metavar="N*M*S/RAD", type=NON_NEGATIVE,
                        help="damping gain (default: [joint_control]; torque mode: "
                             + ("0" if name == "step" else "the joint's damping gain") + ")")
-        p.add_argument("--max-error", metavar="RAD", type=float, default=0.3,
+        p.add_argument("--max-error", metavar="RAD", type=POSITIVE, default=0.3,
                        help="position mode: stop if |q_d - q| exceeds this (default 0.3 rad)")
-        p.add_argument("--max-travel", metavar="RAD", type=float, default=0.5,
+        p.add_argument("--max-travel", metavar="RAD", type=POSITIVE, default=0.5,
                        help="torque mode: stop if the joint moves this far (default 0.5 rad)")
-        p.add_argument("--rate", metavar="HZ", type=float, default=500.0,
+        p.add_argument("--rate", metavar="HZ", type=POSITIVE, default=500.0,
                        help="command and sample rate (default 500 Hz)")
-        p.add_argument("--plot", metavar="FILE.png", default=None,
+        p.add_argument("--plot", metavar="FILE.png", type=new_file, default=None,
                        help=f"figure (default {name}-JOINT.png)")
         p.add_argument("--no-plot", action="store_true", help="do not draw the figure")
-        p.add_argument("--csv", metavar="FILE", help="write the recorded samples")
+        p.add_argument("--csv", metavar="FILE", type=new_file, help="write the recorded samples")
         add_timeout(p)
         add_yes(p)
 
@@ -174,26 +177,26 @@ def register(sub, common) -> None:
             "sustains). With --enable (and --yes) the motors are enabled in damping and timed "
             "with command frames.")
     p.add_argument("ids", nargs="?", metavar="IDS", help="joints or motor IDs (default: all)")
-    p.add_argument("--count", metavar="N", type=int, default=1000,
+    p.add_argument("--count", metavar="N", type=integer(at_least=1), default=1000,
                    help="exchanges per motor (default 1000)")
     p.add_argument("--enable", action="store_true",
                    help="time command frames with the motors enabled in damping")
-    p.add_argument("--bins", metavar="N", type=int, default=12, help="histogram bins")
+    p.add_argument("--bins", metavar="N", type=integer(at_least=1), default=12, help="histogram bins")
     add_timeout(p)
     add_yes(p)
 
     p = add("record", run_record, "Write every frame on the bus to FILE until Ctrl-C or "
             "--duration. The format follows the extension (python-can: .blf, .asc, .log for "
             "candump -L, .csv, .trc, ...). Passive: sends nothing.")
-    p.add_argument("file", metavar="FILE")
-    p.add_argument("--duration", metavar="S", type=float, default=None,
+    p.add_argument("file", metavar="FILE", type=new_file)
+    p.add_argument("--duration", metavar="S", type=POSITIVE, default=None,
                    help="stop after S seconds (default: until Ctrl-C)")
 
     p = add("replay", run_replay, "Send the frames a host sent in a capture (commands, "
             "special frames, requests) with their original timing; --all sends every frame. "
             "It can move motors: needs --yes. However it ends, the joint map's motors on the "
             "bus are damped and disabled.")
-    p.add_argument("file", metavar="FILE")
+    p.add_argument("file", metavar="FILE", type=existing_file)
     p.add_argument("--all", action="store_true", help="also replay the motors' replies")
     p.add_argument("--protocol", choices=("mit", "odrive"),
                    help="protocol of every ID (default: from the joint map)")
@@ -201,7 +204,7 @@ def register(sub, common) -> None:
 
     p = add("decode", run_decode, "Print each frame of a capture as MIT / ODrive values: "
             "commands and replies, joint side for joints in the joint map.")
-    p.add_argument("file", metavar="FILE")
+    p.add_argument("file", metavar="FILE", type=existing_file)
     p.add_argument("--protocol", choices=("mit", "odrive"),
                    help="protocol of every ID (default: from the joint map)")
     p.add_argument("--actuator", metavar="NAME",
@@ -219,10 +222,11 @@ def _setup(args):
 @command
 def run_scan(args) -> int:
     from hil.diag.common import EXIT_FAIL, DiagError, emit_json, parse_ids, refuse_if_driven
-    from hil.diag.scan import run_scan as scan
+    from hil.diag.scan import actuator_ranges, run_scan as scan
     from hil.diag.table import fmt, format_table
 
     st = _setup(args)
+    ranges = actuator_ranges(st, args.actuator)     # refused before any bus opens
     ids = parse_ids(args.ids)
     protocols = args.protocol or list(dict.fromkeys(s.protocol for s in st.specs)) or ["mit"]
     channels = st.channels
@@ -231,8 +235,7 @@ def run_scan(args) -> int:
     from types import SimpleNamespace
     refuse_if_driven(st, [SimpleNamespace(joint="a motor", motor_id=i, protocol=p, channel=ch)
                           for ch in channels for p in protocols for i in ids])
-    found = scan(st, channels, ids, protocols, args.timeout, args.listen, args.actuator,
-                 args.master_id)
+    found = scan(st, channels, ids, protocols, args.timeout, args.listen, ranges, args.master_id)
     where = f"{', '.join(channels)} (IDs {args.ids}, protocol {', '.join(protocols)})"
     doc = {"command": "scan", "channels": channels, "ids": args.ids, "protocols": protocols,
            "found": [vars(f) for f in found]}
@@ -435,13 +438,11 @@ def run_chirp(args) -> int:
 
 @command
 def run_latency(args) -> int:
-    from hil.diag.common import EXIT_FAIL, EXIT_REFUSED, DiagError, emit_json, refuse_if_driven, silent_message
+    from hil.diag.common import EXIT_FAIL, DiagError, emit_json, refuse_if_driven, silent_message
     from hil.diag.latency import measure_one, measure_rate
     from hil.diag.motion import require_confirmable
     from hil.diag.table import format_table, histogram
 
-    if args.count < 1:
-        raise DiagError("--count must be >= 1", EXIT_REFUSED)
     st = _setup(args)
     specs = st.select(args.ids)
     refuse_if_driven(st, specs)

@@ -186,6 +186,17 @@ def _is_range(tok: str) -> bool:
     return bool(sep) and a.strip().isdigit() and b.strip().isdigit()
 
 
+def id_list(text: str) -> str:
+    """argparse type of --ids: checked by parse_ids, kept as written (it names the scan)."""
+    import argparse
+
+    try:
+        parse_ids(text)
+    except DiagError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def parse_ids(text: str) -> list[int]:
     """"1-32" / "1,2,5" / "3" -> sorted unique IDs; DiagError (exit 2) otherwise."""
     ids: set[int] = set()
@@ -285,7 +296,9 @@ def refuse_if_driven(st: Setup, specs: Sequence, listen_s: float = 0.03) -> None
 
 
 def add_timeout(p, default: float = DEFAULT_TIMEOUT_S) -> None:
-    p.add_argument("--timeout", metavar="S", type=float, default=default,
+    from hil.args import POSITIVE
+
+    p.add_argument("--timeout", metavar="S", type=POSITIVE, default=default,
                    help=f"how long to wait for a reply (default {default} s)")
 
 

@@ -201,21 +201,27 @@ def scan_odrive(bus, channel: str, ids, specs_by_id: dict, listen_s: float) -> l
     return [found[k] for k in sorted(found)]
 
 
-def run_scan(st, channels, ids, protocols, timeout_s: float, listen_s: float,
-             actuator: str | None, master_id: int | None) -> list[Found]:
+def actuator_ranges(st, actuator: str | None):
+    """The MIT ranges of ``--actuator NAME`` (None: no name, or not an MIT actuator); an
+    unknown name is refused (DiagError, exit 2)."""
     from drivers.protocols.mit import MitRanges
 
-    ranges_default = None
-    if actuator is not None:
-        a = st.cfg.actuators.get(actuator)
-        if a is None:
-            from hil.diag.common import EXIT_REFUSED, DiagError
-            raise DiagError(f"unknown actuator {actuator!r} (catalogue: "
-                            f"{', '.join(sorted(st.cfg.actuators))})", EXIT_REFUSED)
-        if a.protocol == "mit":
-            ranges_default = MitRanges(a.p_min_rad, a.p_max_rad, a.v_min_rad_s, a.v_max_rad_s,
-                                       a.kp_min, a.kp_max, a.kd_min, a.kd_max, a.t_min_Nm,
-                                       a.t_max_Nm)
+    if actuator is None:
+        return None
+    a = st.cfg.actuators.get(actuator)
+    if a is None:
+        from hil.diag.common import EXIT_REFUSED, DiagError
+        raise DiagError(f"--actuator {actuator!r}: not in the catalogue "
+                        f"({', '.join(sorted(st.cfg.actuators))})", EXIT_REFUSED)
+    if a.protocol != "mit":
+        return None
+    return MitRanges(a.p_min_rad, a.p_max_rad, a.v_min_rad_s, a.v_max_rad_s, a.kp_min, a.kp_max,
+                     a.kd_min, a.kd_max, a.t_min_Nm, a.t_max_Nm)
+
+
+def run_scan(st, channels, ids, protocols, timeout_s: float, listen_s: float,
+             ranges_default, master_id: int | None) -> list[Found]:
+    """ranges_default: the MIT ranges that decode IDs not in the joint map (actuator_ranges)."""
     out: list[Found] = []
     for ch in channels:
         on_ch = [s for s in st.specs if s.channel == ch]
