@@ -67,12 +67,16 @@ import can
 from drivers.motor import JointMap, MotorSpec
 from drivers.protocols import mit
 
-HOOK_CYCLE = 1700            # the push: the knee near its peak torque (about 640 N*m)
-FAULT_T_S = 1.7              # emulated time of the emulator's faults (lockstep: cycle + 2)
-RIDE_T_S = 0.5               # small losses start in the first stand and last to the end
+# The lockstep run from the emulator's start pose (hil demo prints it): the bring-up (move
+# min_move_s 1 s, reach 0.18 s, load 1.5 s, stand up 1 s) reaches the first descent at 3.684 s,
+# the push 0.443 s later. tests/faults checks that the hook's cycle falls in the push.
+FIRST_DESCENT_S = 3.684
+HOOK_CYCLE = round((FIRST_DESCENT_S + 0.7) * 1000)    # the push: the knee near its peak torque (about 640 N*m)
+FAULT_T_S = round(FIRST_DESCENT_S + 0.7, 3)           # emulated time of the emulator's faults (lockstep: cycle + 2)
+RIDE_T_S = round(FIRST_DESCENT_S - 0.5, 3)            # small losses start in the first stand and last to the end
 MATRIX_REPLY_TIMEOUT_S = 0.01  # lockstep: a lost reply costs this, not LOCKSTEP_REPLY_TIMEOUT_S
 VCAN_REPLY_TIMEOUT_S = 0.25  # processes on vcan0 (user-mode Linux is slow)
-VCAN_ACTION_CYCLE = 1200     # the vcan cases act in the descent (about 300 N*m at the knee)
+VCAN_ACTION_CYCLE = round((FIRST_DESCENT_S + 0.2) * 1000)   # the vcan cases act in the descent (about 300 N*m at the knee)
 
 
 # --- the cases ------------------------------------------------------------------------------

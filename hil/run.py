@@ -68,8 +68,8 @@ FaultHook = Callable[[int, float, LegCommand], LegCommand]
 
 
 class LinkFault(WatchdogFault):
-    """Replies arrive, but not well enough to control with: none fresh (within its own cycle)
-    for watchdog_cycles cycles in a row, or too many lost over the loss window."""
+    """Replies arrive, but not well enough to control with: no new reading for
+    watchdog_cycles cycles in a row, or too many lost over the loss window."""
 
     kind = "link"
 
@@ -77,12 +77,13 @@ class LinkFault(WatchdogFault):
 class LinkMonitor:
     """Reply quality per cycle, on top of the drivers' watchdog (robot side).
 
-    `update(new)` once per exchanged cycle with each joint's flag "a reading this cycle had not
-    seen before": the reply to this cycle's command (fresh), or a late reply to an earlier one,
-    drained when this cycle's exchange began. A late reply is not a lost one: the reading is
-    at most a period older. Raises LinkFault when a joint has had no new reading for
-    `stale_cycles` cycles in a row, or when more than `max_fraction` of the replies of the last
-    `window` cycles were lost (no new reading in that cycle)."""
+    `update(new, lost)` once per exchanged cycle: `new`, per joint, "a reading arrived since the
+    last cycle" (the reply to this cycle's command, or a late one: a late reply is not a lost
+    one); `lost`, the replies given up in this cycle, net of late ones that came back (the
+    drivers' missing less late counts: hil.run.ReplyCounter), every joint without a new reading
+    when not given. Raises LinkFault when a joint has had no new reading for `stale_cycles`
+    cycles in a row, or when more than `max_fraction` of the replies of the last `window`
+    cycles were lost."""
 
     def __init__(self, joints, stale_cycles: int, window: int = LOSS_WINDOW_CYCLES,
                  max_fraction: float = MAX_LOSS_FRACTION):
@@ -100,15 +101,17 @@ class LinkMonitor:
         self.lost = 0
         self.cycles = 0
 
-    def update(self, new) -> None:
-        lost = 0
+    def update(self, new, lost: int | None = None) -> None:
+        quiet = 0
         stale = self.stale
         for i, f in enumerate(new):
             if f:
                 stale[i] = 0
             else:
-                lost += 1
+                quiet += 1
                 stale[i] += 1
+        if lost is None:
+            lost = quiet
         self.cycles += 1
         self.lost += lost
         ring, i = self._ring, self._i
@@ -117,16 +120,16 @@ class LinkMonitor:
         self._i = (i + 1) % self.window
         if self.in_window > self.peak_in_window:
             self.peak_in_window = self.in_window
-        if lost:
+        if quiet:
             for j, s in enumerate(stale):
                 if s >= self.stale_cycles:
-                    raise LinkFault(f"no new reply for {s} cycles (replies lost)",
+                    raise LinkFault(f"no new reply for {s} cycles (replies lost or late)",
                                     self.joints[j])
-            if self.in_window > self.limit:
-                n = self.window * len(self.joints)
-                raise LinkFault(f"{self.in_window} of the last {n} replies lost "
-                                f"({self.in_window / n:.0%}, limit {self.max_fraction:.0%} over "
-                                f"{self.window} cycles)")
+        if lost > 0 and self.in_window > self.limit:
+            n = self.window * len(self.joints)
+            raise LinkFault(f"{self.in_window} of the last {n} replies lost "
+                            f"({self.in_window / n:.0%}, limit {self.max_fraction:.0%} over "
+                            f"{self.window} cycles)")
 
     def as_dict(self) -> dict:
         n = max(1, self.window * len(self.joints))
@@ -148,21 +151,24 @@ def read_pose(bus: MotorBus, tries: int = 3, timeout_s: float = 0.05) -> list:
 
 
 class ReplyCounter:
-    """Per joint, did a reading arrive since the last call (fresh or late)? From the drivers'
-    live reply counters."""
+    """From the drivers' live counters, once per cycle: per joint, did a reading arrive since
+    the last call (fresh or late)? and how many replies were given up, net of late ones that
+    came back (missing less late)."""
 
     def __init__(self, bus: MotorBus):
         self._stats = list(bus.stats.values())
-        self._seen = [st.replies for st in self._stats]
+        self._seen = [(st.replies, st.missing - st.late) for st in self._stats]
 
-    def new(self) -> np.ndarray:
+    def update(self) -> tuple[np.ndarray, int]:
         seen = self._seen
-        out = np.empty(len(seen), bool)
+        new = np.empty(len(seen), bool)
+        lost = 0
         for i, st in enumerate(self._stats):
-            r = st.replies
-            out[i] = r != seen[i]
-            seen[i] = r
-        return out
+            r, m = st.replies, st.missing - st.late
+            new[i] = r != seen[i][0]
+            lost += m - seen[i][1]
+            seen[i] = (r, m)
+        return new, lost
 
 
 @dataclass
@@ -258,9 +264,9 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             in_force, last = last, sent
                         clock.io_done()
                         q_a, qdot_a, tau_meas, _ = measured(states, n)
-                        new = replies.new()
+                        new, lost = replies.update()
                         if link_monitor and cmds is not None:
-                            links.update(new)
+                            links.update(new, lost)
                         tau_model = driver_law_torque(*in_force, q_a, qdot_a)
                         tau_hat = kf.step(tau_model, tau_meas, new)
                         np.maximum(peak_tau_hat, np.abs(tau_hat), out=peak_tau_hat)

@@ -189,6 +189,12 @@ class Emulator:
     def next_due_s(self) -> float | None:
         return self._queue[0][0] if self._queue else None
 
+    def place(self, q, qdot=None) -> None:
+        """Put the leg in another pose before the run starts (tests: a leg powered on wherever
+        it lies); the rig still holds the body."""
+        self.plant.set_state(None, q, [0.0] * len(q) if qdot is None else qdot)
+        self._sense()
+
     # --- physics ----------------------------------------------------------------------------
 
     def _sense(self) -> None:

@@ -36,7 +36,8 @@ def _cycles(late_s: float, silent: bool = False, n: int = 5):
             cmd = [JointCommand(0.0, 0.0, 0.0, 0.1, 0.0)] * 2
             for _ in range(n):
                 states = bus.cycle(cmd)
-                out.append(([s.fresh for s in states], counter.new().tolist()))
+                new, lost = counter.update()
+                out.append(([s.fresh for s in states], new.tolist(), lost))
                 time.sleep(PERIOD_S)
     finally:
         peer.stop()
@@ -45,14 +46,16 @@ def _cycles(late_s: float, silent: bool = False, n: int = 5):
 
 def test_a_late_reply_is_new_in_the_next_cycle_a_silent_motor_is_not():
     late = _cycles(late_s=0.006)
-    assert all(fresh == [True, False] for fresh, _ in late)       # b always misses its window
-    assert all(new == [True, True] for _, new in late[1:])        # ... but its reading arrives
+    assert all(fresh == [True, False] for fresh, _, _ in late)    # b always misses its window
+    assert all(new == [True, True] for _, new, _ in late[1:])     # ... but its reading arrives
+    assert sum(lost for _, _, lost in late) <= 1                  # and it is not lost (the last one
+                                                                  # may still be on its way)
     silent = _cycles(late_s=0.0, silent=True)
-    assert all(new == [True, False] for _, new in silent)
+    assert all(new == [True, False] and lost == 1 for _, new, lost in silent)
 
 
-def test_the_link_monitor_rides_late_replies_and_stops_on_lost_ones():
+def test_the_link_monitor_counts_replies_given_up_not_late_ones():
     mon = LinkMonitor(["a", "b"], stale_cycles=10)
-    for _ in range(1000):                       # b late every cycle: new every cycle
-        mon.update(np.array([True, True]))
-    assert mon.lost == 0
+    for k in range(1000):       # b's replies come in bursts: 4 cycles nothing, then 4 at once
+        mon.update(np.array([True, k % 5 == 4]), lost=1 if k % 5 == 0 else (-1 if k % 5 == 4 else 0))
+    assert mon.lost == 0 and mon.peak_in_window <= 1

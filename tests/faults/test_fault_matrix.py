@@ -128,6 +128,8 @@ def test_exception_inside_the_controller(results):
     r = result(results, "exception")
     check_stop(r, "RuntimeError", 1)
     assert r.fault_cycle == HOOK_CYCLE
+    log = read_log(r.log)                 # the matrix's timeline still puts the hook in the push
+    assert log["phase"][data_rows(log)[-1]] == "push"
 
 
 def test_command_outside_the_limits_never_reaches_the_motors(results):

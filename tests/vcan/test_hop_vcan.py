@@ -7,7 +7,8 @@ import time
 
 import pytest
 
-from hil.evaluate import evaluate_truth
+from hil.config import load_config
+from hil.evaluate import evaluate_run
 from hil.telemetry import read_log
 
 APEX = 2.0 ** 2 / (2 * 9.81)
@@ -29,11 +30,11 @@ def test_hop_between_two_processes(spawn, python, vcan_channel, tmp_path):
     summary = json.loads(hop.stdout)
     assert summary["hops_completed"] == 1 and summary["fault"] is None
     emu.stop()
-    ev = evaluate_truth(str(truth))
+    ev = evaluate_run(str(log), str(truth), load_config().joint_names)
     assert len(ev.hops) == 1
     assert ev.hops[0].liftoff_speed == pytest.approx(2.0, abs=0.1)
     assert ev.hops[0].apex_rise == pytest.approx(APEX, rel=0.10)
-    assert ev.final_z == pytest.approx(0.68, abs=0.01)
+    assert ev.stand_z_m == pytest.approx(0.68, abs=0.01)
     assert read_log(log)["event"][-1] == "done"
 
 

@@ -1,0 +1,180 @@
+"""A real run as a leg is run: the emulated leg and `hil hop` as separate processes, in real
+time, from an idle leg; optionally an action mid-run (SIGTERM to the controller, the emulator
+killed). For the tests of both layers and for measuring the whole sequence.
+
+    run = run_realtime("udp-netns", hops=3, idle_s=3.0, workdir=tmp)          # the acceptance run
+    run = run_realtime("udp-netns", action="sigterm", act_in="push", ...)     # SIGTERM mid-hop
+
+What runs, each its own process on the bus:
+  hil emulate   real time (its physics follows the wall clock from its start), truth log; the
+                motors are off while it idles: the leg falls onto the rig as a real one lies
+  hil record    a passive third node: every frame with the kernel's timestamp (candump -L)
+  hil hop       the controller: bring-up, hops, lowering, safe stop; telemetry, JSON summary
+After the controller exits the emulator goes on for `settle_s`, so the truth log shows what the
+leg did after the last frame.
+
+Transports (hil.benchmark.closed_loop.transport, plus "local"):
+  udp-netns  python-can udp_multicast in a private network namespace with only loopback (root)
+  vcan       SocketCAN vcan0 (a kernel with CAN; the test bench's user-mode Linux guest)
+  local      drivers.localbus (UNIX datagram sockets: no root, no kernel CAN)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hil.faults import BusTrace, CaseResult, Seen, _safe_stop
+
+ACTIONS = (None, "sigterm", "sigint", "kill-emulator")
+
+
+@dataclass
+class RealtimeRun:
+    """What a run left behind: the controller's exit, its one stderr line, its summary, the
+    telemetry, the truth, every frame on the bus, and when the action (if any) happened."""
+
+    transport: str
+    returncode: int | None
+    stderr: list[str]
+    summary: dict | None
+    log: Path
+    truth: Path
+    frames: list[Seen]
+    specs: list
+    action: str | None = None
+    t_action: float | None = None          # time.time() when the test acted
+    t_exit: float | None = None            # time.time() when the controller had exited
+    notes: list[str] = field(default_factory=list)
+
+    def stop_check(self) -> CaseResult:
+        """The safe stop as the bus shows it (hil.faults): per motor, damping first after its
+        last command, nothing but damping until the disable, the disable last; `damped_after`:
+        rounds from the last command round to the one by which every motor had damping."""
+        res = CaseResult("realtime", self.action or "end", self.transport, "stop")
+        trace = BusTrace(self.frames, self.specs)
+        if trace.first_command is None:
+            res.problems.append("no command frame on the bus")
+            return res
+        return _safe_stop(trace, None, res)
+
+
+@contextlib.contextmanager
+def _transport(kind: str, n_buses: int):
+    if kind == "local":
+        tag = f"hil-rt-{os.getpid()}-{time.monotonic_ns() % 10**9}"
+        yield [], "local", [f"{tag}-{i}" for i in range(n_buses)]
+        return
+    from hil.benchmark.closed_loop import transport
+
+    with transport(kind, n_buses) as t:
+        yield t
+
+
+def _ready(proc: subprocess.Popen, what: str) -> None:
+    line = proc.stdout.readline()
+    if '"ready"' not in line and not line.startswith("ready"):
+        proc.kill()
+        raise RuntimeError(f"{what} did not start: {line.strip() or proc.stderr.read().strip()[-500:]}")
+
+
+def _wait_phase(log: Path, phase: str, proc: subprocess.Popen, timeout_s: float) -> None:
+    """Until the telemetry (flushed every 20 rows) shows a row of `phase`."""
+    deadline = time.monotonic() + timeout_s
+    needle = f",{phase},"
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"hil hop exited ({proc.returncode}) before the {phase!r} phase")
+        with contextlib.suppress(FileNotFoundError):
+            if needle in log.read_text():
+                return
+        time.sleep(0.005)
+    raise RuntimeError(f"no {phase!r} phase within {timeout_s:g} s")
+
+
+def _frames(path: Path, channels: list[str]) -> list[Seen]:
+    """The recorder's frames. A one-bus run: every frame is that bus's (python-can's log writers
+    name a frame's channel only where the interface says it: udp_multicast does not)."""
+    import can
+
+    out = []
+    with contextlib.suppress(FileNotFoundError):
+        for m in can.LogReader(str(path)):
+            ch = channels[0] if len(channels) == 1 else str(m.channel)
+            out.append(Seen(m.timestamp, ch, m.arbitration_id, bytes(m.data), m.is_error_frame,
+                            m.is_remote_frame, m.is_extended_id, ts=m.timestamp))
+    return out
+
+
+def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir: str | Path,
+                 hops: int = 3, idle_s: float = 3.0, settle_s: float = 1.0, action: str | None = None,
+                 act_in: str = "push", hop_args: tuple[str, ...] = (), timeout_s: float = 300.0,
+                 python: str = sys.executable) -> RealtimeRun:
+    from hil.config import load_config
+
+    if action not in ACTIONS:
+        raise ValueError(f"action {action!r}: one of {ACTIONS}")
+    cfg = load_config(cfg_path)
+    work = Path(workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    log, truth, capture = work / "telemetry.csv", work / "truth.csv", work / "frames.log"
+    cfg_args = ["--config", str(cfg_path)] if cfg_path else []
+    buses = list(cfg.channels)
+    with _transport(transport, len(buses)) as (prefix, interface, chans):
+        cmap = dict(zip(buses, chans))
+        cargs = [a for b, c in cmap.items() for a in ("-c", f"{b}={c}")]
+        procs: list[subprocess.Popen] = []
+        result = None
+        try:
+            rec = subprocess.Popen(prefix + [python, "-m", "hil.cli", "record", "-i", interface, *cargs, *cfg_args,
+                                             "--json", str(capture)],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs.append(rec)
+            time.sleep(0.5)           # `hil record` prints nothing until the end: let it open its buses
+            if rec.poll() is not None:
+                raise RuntimeError(f"hil record did not start: {rec.stderr.read().strip()[-500:]}")
+            emu = subprocess.Popen(prefix + [python, "-m", "sim_backend", "-i", interface, *cargs, *cfg_args,
+                                             "--truth-log", str(truth), "--json"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs.append(emu)
+            _ready(emu, "hil emulate")
+            time.sleep(idle_s)        # the motors are off: the leg lies as it falls
+            ctl = subprocess.Popen(prefix + [python, "-m", "hil.cli", "hop", "-i", interface, *cargs, *cfg_args,
+                                             "--hops", str(hops), "--log", str(log), "--json", "--yes", *hop_args],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs.append(ctl)
+            t_action = None
+            if action is not None:
+                _wait_phase(log, act_in, ctl, timeout_s)
+                t_action = time.time()
+                if action == "kill-emulator":
+                    emu.kill()
+                else:
+                    ctl.send_signal(signal.SIGTERM if action == "sigterm" else signal.SIGINT)
+            out, err = ctl.communicate(timeout=timeout_s)
+            t_exit = time.time()
+            time.sleep(settle_s)      # the leg goes on after the controller: the truth shows it
+            try:
+                summary = json.loads(out)
+            except ValueError:
+                summary = None
+            result = RealtimeRun(transport, ctl.returncode, [ln for ln in err.splitlines() if ln.strip()],
+                                 summary, log, truth, [], cfg.motor_specs(cmap), action, t_action, t_exit)
+        finally:
+            for p in reversed(procs):     # the emulator ends with its report, the recorder with its file
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+                    try:
+                        p.wait(10)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+                        p.wait()
+    result.frames = _frames(capture, list(chans))
+    return result
