@@ -911,6 +911,8 @@ class MotorBus:
         t1 = _monotonic()
         report.held_s = t1 - t0
         try:
+            for b in self._buses:   # replies already here answer the damping, not the disable
+                self._stop_collect(b)
             for m in self._motors:
                 m.ack, m.next_send, m.sends_left = "disable", t1, sf.stop_attempts
             interval = sf.stop_ack_timeout_s / sf.stop_attempts
