@@ -11,7 +11,8 @@ What runs, each its own process on the bus:
   hil record    a passive third node: every frame with the kernel's timestamp (candump -L)
   hil hop       the controller: bring-up, hops, lowering, safe stop; telemetry, JSON summary
 After the controller exits the emulator goes on for `settle_s`, so the truth log shows what the
-leg did after the last frame.
+leg did after the last frame. `pinned`: emulator and controller each on a CPU of its own at
+SCHED_FIFO, as a control computer is set up (`pinning()`; `hil bench` does the same).
 
 Transports (hil.benchmark.closed_loop.transport, plus "local"):
   udp-netns  python-can udp_multicast in a private network namespace with only loopback (root)
@@ -113,10 +114,22 @@ def _frames(path: Path, channels: list[str]) -> list[Seen]:
     return out
 
 
+def pinning() -> tuple[list[str], list[str]]:
+    """As a control computer is set up, where the OS grants it (root, 2+ CPUs): the emulator on
+    CPU 0 at SCHED_FIFO 60, the controller on the last CPU at SCHED_FIFO 80 (`hil hop
+    --realtime --cpu`); the recorder and everything else float. ([], []) otherwise."""
+    import shutil
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if os.geteuid() != 0 or len(cpus) < 2 or not (shutil.which("taskset") and shutil.which("chrt")):
+        return [], []
+    return ["taskset", "-c", str(cpus[0]), "chrt", "-f", "60"], ["--realtime", "--cpu", str(cpus[-1])]
+
+
 def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir: str | Path,
                  hops: int = 3, idle_s: float = 3.0, settle_s: float = 1.0, action: str | None = None,
-                 act_in: str = "push", hop_args: tuple[str, ...] = (), timeout_s: float = 300.0,
-                 python: str = sys.executable) -> RealtimeRun:
+                 act_in: str = "push", hop_args: tuple[str, ...] = (), pinned: bool = True,
+                 timeout_s: float = 300.0, python: str = sys.executable) -> RealtimeRun:
     from hil.config import load_config
 
     if action not in ACTIONS:
@@ -127,6 +140,7 @@ def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir:
     log, truth, capture = work / "telemetry.csv", work / "truth.csv", work / "frames.log"
     cfg_args = ["--config", str(cfg_path)] if cfg_path else []
     buses = list(cfg.channels)
+    emu_pin, hop_pin = pinning() if pinned else ([], [])
     with _transport(transport, len(buses)) as (prefix, interface, chans):
         cmap = dict(zip(buses, chans))
         cargs = [a for b, c in cmap.items() for a in ("-c", f"{b}={c}")]
@@ -140,14 +154,14 @@ def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir:
             time.sleep(0.5)           # `hil record` prints nothing until the end: let it open its buses
             if rec.poll() is not None:
                 raise RuntimeError(f"hil record did not start: {rec.stderr.read().strip()[-500:]}")
-            emu = subprocess.Popen(prefix + [python, "-m", "sim_backend", "-i", interface, *cargs, *cfg_args,
+            emu = subprocess.Popen(prefix + emu_pin + [python, "-m", "sim_backend", "-i", interface, *cargs, *cfg_args,
                                              "--truth-log", str(truth), "--json"],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
             _ready(emu, "hil emulate")
             time.sleep(idle_s)        # the motors are off: the leg lies as it falls
             ctl = subprocess.Popen(prefix + [python, "-m", "hil.cli", "hop", "-i", interface, *cargs, *cfg_args,
-                                             "--hops", str(hops), "--log", str(log), "--json", "--yes", *hop_args],
+                                             "--hops", str(hops), "--log", str(log), "--json", "--yes", *hop_pin, *hop_args],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(ctl)
             t_action = None

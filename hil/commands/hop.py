@@ -96,6 +96,8 @@ def stop_message(error: BaseException | None, summary: dict) -> str:
     msg = one_line_error(error) or fault_text(error)
     if stop is None:                                # the bus never opened: nothing moved
         return msg
+    if stop.get("sent") is False:                   # refused before any motor was enabled
+        return f"stopped: {msg} (no motor was enabled)"
     unconfirmed = f"; not confirmed: {stop['message']}" if stop.get("message") else ""
     if stop.get("errors"):
         return (f"stopped: {msg} (the safe stop could not reach every motor: {stop['errors'][0]}"

@@ -51,3 +51,5 @@ def test_a_joint_outside_its_soft_limit_is_refused_before_any_motor_is_enabled(t
     assert "joint 'knee'" in str(res.error) and "q_max_rad 2.6" in str(res.error)
     assert not any(d.motor_mode for d in emu.emulator.devices)       # nothing was ever enabled
     assert res.summary["safe_stop"]["sent"] is False                 # so the stop had nothing to send
+    from hil.commands.hop import stop_message
+    assert stop_message(res.error, res.summary).endswith("(no motor was enabled)")
