@@ -34,6 +34,8 @@ def register(sub, common) -> None:
     p.add_argument("--idle", metavar="S", type=real(at_least=0.0, at_most=600.0), default=3.0,
                    help="--realtime: the emulated leg lies idle this long (motors off) before the "
                         "controller starts (default 3 s)")
+    p.add_argument("--markdown", action="store_true",
+                   help="print the emulator's figures as the README's Markdown table")
     p.add_argument("--settle", metavar="S", type=real(at_least=0.0, at_most=600.0), default=1.0,
                    help="--realtime: the emulator goes on this long after the controller has "
                         "stopped, so the truth log shows what the leg did (default 1 s)")
@@ -127,6 +129,8 @@ def run(args) -> int:
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=float)
         print()
+    elif args.markdown and ev is not None:
+        print(markdown(ev, summary["tau_hat_error"], names, args))
     else:
         print_summary(result.summary, False)
         if ev is not None:
@@ -157,3 +161,42 @@ def print_truth(ev, tau_error: dict, names) -> None:
           f"({ev.truth_after_log_s:.2f} s of truth after the controller's last cycle)")
     print("  tau_hat error (RMS over the run): " + ", ".join(
         f"{j} {tau_error[j]['all']['rms_Nm']:.2f} N*m (raw reading {tau_error[j]['all']['raw_rms_Nm']:.2f})" for j in names))
+
+
+def markdown(ev, tau_error: dict, names, args) -> str:
+    """The README's table of a demo run: what the emulator measured beside the paper's targets."""
+    hops = ev.hops
+    lo = [h.liftoff_speed for h in hops]
+    apex = [h.apex_rise for h in hops]
+    spread = (max(apex) - min(apex)) / (sum(apex) / len(apex)) if apex else float("nan")
+    grf = [h.landing_peak_grf for h in hops if h.landing_peak_grf]
+    bounced = sum(h.bounced for h in hops)
+    j = ", ".join
+    peaks = lambda st: j(f"{k} {st.peak_qdot_rad_s[k]:.2f} rad/s, {st.peak_tau_Nm[k]:.0f} N*m"  # noqa: E731
+                         for k in st.peak_qdot_rad_s)
+    te = " ".join(f"{n.split('_')[0]} {tau_error[n]['all']['rms_Nm']:.1f} N*m ({tau_error[n]['all']['raw_rms_Nm']:.1f})"
+                  for n in names)
+    mode = "real time, emulator and controller as processes" if args.realtime else "lockstep"
+    rows = [
+        (f"lift-off speed ({len(hops)} hops)", f"{min(lo):.3f}-{max(lo):.3f} m/s", "2.0 +- 0.1 m/s"),
+        ("apex rise above lift-off", f"{min(apex):.3f}-{max(apex):.3f} m (spread {spread:.1%})",
+         "0.204 m +- 10 %, within 2 % of each other"),
+        ("standing height after the last landing", f"{ev.stand_z_m:.4f} m", "0.68 +- 0.01 m"),
+        ("peak knee torque (take-off)", f"{ev.peak_tau.get('knee', float('nan')):.0f} N*m", "680 N*m +- 15 %"),
+        ("peak hip torque", f"{ev.peak_tau.get('hip', float('nan')):.0f} N*m at take-off, "
+                            f"{ev.peak_tau_all.get('hip', float('nan')):.0f} N*m from the first descent on",
+         "under a fifth of the knee's"),
+        ("landing peak ground force (after the first 5 ms)", f"{max(grf):.0f} N, {bounced} bounce(s)" if grf else "-",
+         "below the stiff baseline's"),
+        ("tau_hat error, RMS over the run (raw reading)", te, "below the raw reading's"),
+        ("bring-up: power-on to the first descent", f"{ev.bringup.duration_s:.2f} s; peaks {peaks(ev.bringup)}"
+         if ev.bringup else "-", "bounded speed and torque"),
+        ("lowering: the last stand's end to the last cycle", f"{ev.lowering.duration_s:.2f} s; peaks {peaks(ev.lowering)}"
+         if ev.lowering else "-", ""),
+        ("fastest fall after the last landing", f"{ev.max_fall_speed_m_s:.3f} m/s", "<= 0.5 m/s"),
+        ("body at rest at the end", f"{ev.rest_z_m:.4f} m", "on the stand's stop (0.30 m)"),
+    ]
+    out = [f"`hil demo --hops {args.hops}{' --realtime' if args.realtime else ''}` ({mode}; figures from the "
+           f"emulator's truth log):", "", "| figure | measured | the paper / target |", "|---|---|---|"]
+    out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(out)
