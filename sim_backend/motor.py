@@ -230,11 +230,6 @@ class Device:
         raise NotImplementedError
 
     @property
-    def engaged(self) -> bool:
-        """Enabled and commanded (the rig releases the body when every motor is)."""
-        raise NotImplementedError
-
-    @property
     def enabled(self) -> bool:
         raise NotImplementedError
 
@@ -267,7 +262,6 @@ class MitDevice(Device):
         self.dlc = 8 if self.layout is ReplyLayout.DAMIAO else int(spec.reply_dlc)
         self.motor_id = int(spec.motor_id)
         self.master_id = int(spec.master_id)
-        self._t_ff_zero = self.ranges.step("t_ff")   # |t_ff| below this decodes from "0"
         self.motor_mode = False
         self.error = 0
         self.timed_out = False
@@ -279,11 +273,6 @@ class MitDevice(Device):
     @property
     def enabled(self) -> bool:
         return self.motor_mode
-
-    @property
-    def engaged(self) -> bool:
-        return (self.motor_mode and not self.error
-                and (self.kp > 0.0 or self.kd > 0.0 or abs(self.t_ff) > self._t_ff_zero))
 
     def code(self, name: str) -> int:
         return (DAMIAO_CODES if self.layout is ReplyLayout.DAMIAO else MIT_CODES)[name]
@@ -393,7 +382,6 @@ class ODriveDevice(Device):
         self.axis_error = 0
         self.control_mode = ControlMode.POSITION_CONTROL
         self.input_mode = odrive.InputMode.PASSTHROUGH
-        self._commanded = False
         self._row[self._f["pos_gain"]] = float(em.odrive_pos_gain_rev_s_per_rev)
         self._row[self._f["vel_gain"]] = float(em.odrive_vel_gain_Nm_s_per_rev)
         self._row[self._f["vel_int_gain"]] = float(em.odrive_vel_integrator_gain_Nm_per_rev)
@@ -411,11 +399,6 @@ class ODriveDevice(Device):
     @property
     def enabled(self) -> bool:
         return self.axis_state == AxisState.CLOSED_LOOP_CONTROL
-
-    @property
-    def engaged(self) -> bool:
-        return (self.enabled and self._commanded and
-                (self.control_mode != ControlMode.TORQUE_CONTROL or self.input_torque_Nm != 0.0))
 
     def code(self, name: str) -> int:
         return ODRIVE_CODES[name]
@@ -489,7 +472,6 @@ class ODriveDevice(Device):
                         self.axis_state = AxisState.CLOSED_LOOP_CONTROL
                         self.input_pos_rev = self.encoder()[0] / TWO_PI
                         self.vel_integrator_Nm = 0.0
-                        self._commanded = False
                 elif state == AxisState.IDLE:
                     self.axis_state = AxisState.IDLE
                     self.t_em_Nm = 0.0
@@ -504,14 +486,11 @@ class ODriveDevice(Device):
             elif cmd == CmdId.SET_INPUT_POS:
                 ip = odrive.decode_set_input_pos(data)
                 self.input_pos_rev, self.vel_ff_rev_s, self.torque_ff_Nm = ip
-                self._commanded = True
             elif cmd == CmdId.SET_INPUT_VEL:
                 iv = odrive.decode_set_input_vel(data)
                 self.input_vel_rev_s, self.torque_ff_Nm = iv
-                self._commanded = True
             elif cmd == CmdId.SET_INPUT_TORQUE:
                 self.input_torque_Nm = odrive.decode_set_input_torque(data)
-                self._commanded = True
             elif cmd == CmdId.CLEAR_ERRORS:
                 odrive.decode_clear_errors(data)
                 if self.forced_error is None:

@@ -92,7 +92,7 @@ def test_position_control_reaches_the_setpoint(stand_cfgs):
     emu.handle(aid(CmdId.SET_INPUT_POS), odrive.encode_set_input_pos(0.5)[0])
     run(emu, 3000)
     assert emu.plant.q_joint[0] == pytest.approx(2 * math.pi * 0.5, abs=0.01)
-    assert emu.devices[0].engaged
+    assert emu.devices[0].enabled
 
 
 def test_estop_and_clear_errors(stand_cfgs):
