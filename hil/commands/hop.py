@@ -114,6 +114,11 @@ def print_summary(s: dict, as_json: bool) -> None:
         return
     fmt = lambda xs: ", ".join(f"{x:.3f}" for x in xs) or "-"  # noqa: E731
     print(f"controller        {s['controller']}: {s['hops_completed']}/{s['hops_planned']} hops")
+    seq = s.get("sequence") or {}
+    if seq.get("spans"):
+        print("stages            " + " > ".join(dict.fromkeys(p for p, _, _ in seq["spans"]))
+              + (f"; bring-up {seq['bringup_s']:.2f} s" if seq.get("bringup_s") is not None else "")
+              + (f", lowering {seq['lowering_s']:.2f} s" if seq.get("lowering_s") is not None else ""))
     print(f"lift-off speed    {fmt(s['liftoff_speed_m_s'])} m/s (estimated from the joints)")
     print(f"apex rise         {fmt(s['apex_rise_est_m'])} m (ballistic, from the lift-off speed)")
     print("peak |tau_hat|    " + ", ".join(f"{k} {v:.1f}" for k, v in s.get("peak_tau_hat_Nm", {}).items()) + " N*m")
