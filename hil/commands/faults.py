@@ -9,8 +9,14 @@ import sys
 from pathlib import Path
 
 COMMAND = "hil faults --markdown"
-COLUMNS = """Each fault is injected during the hop against the emulated leg: in the push (cycle 1700, about
-640 N*m at the knee) in-process, in the descent (cycle 1200, about 300 N*m) in the vcan rows; a third node on the bus records every frame. *detected after*:
+
+
+def columns() -> str:
+    """What the table's columns mean, for the README (the cycles from hil.faults' timeline)."""
+    from hil.faults import HOOK_CYCLE, VCAN_ACTION_CYCLE
+
+    return f"""Each fault is injected during the hop against the emulated leg: in the push (cycle {HOOK_CYCLE}, about
+640 N*m at the knee) in-process, in the descent (cycle {VCAN_ACTION_CYCLE}, about 300 N*m) in the vcan rows; a third node on the bus records every frame. *detected after*:
 control cycles from the first one in which the fault shows (on the bus, or when it was injected) to
 the one in which the controller detected it (its telemetry fault row), both counted. *damped after*:
 cycles from that detection to the one by which every motor had received damping (kp = 0, kd > 0,
@@ -82,7 +88,7 @@ def run(args) -> int:
     if args.output:
         cmd = COMMAND + (" --vcan " + args.vcan if args.vcan else "") + (" --quick" if args.quick else "")
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(f"Produced by `{cmd}`:\n\n{table}\n\n{COLUMNS}\n")
+        Path(args.output).write_text(f"Produced by `{cmd}`:\n\n{table}\n\n{columns()}\n")
     if args.json:
         json.dump([r.as_dict() for r in results], sys.stdout, indent=2, default=str)
         print()
