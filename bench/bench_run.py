@@ -4,7 +4,7 @@ lowering, safe stop; `hil record` on the bus. Prints the figures from the emulat
 and the frames (hil.process_run, hil.evaluate.evaluate_run).
 
     .venv/bin/python bench/bench_run.py [--transport udp-netns|vcan|local] [--hops 3] [--idle 3]
-                                        [--rate HZ] [--no-pin] [--markdown] [--json FILE]
+                                        [--rate HZ | --guest] [--no-pin] [--markdown] [--json FILE] [-o DIR]
 
 udp-netns needs root (a private network namespace with only loopback); vcan a kernel with CAN
 (or run it inside the test bench's guest: tools/vcan/uml-run -- .venv/bin/python bench/...);
@@ -79,19 +79,23 @@ def markdown(f: dict) -> str:
 def main(argv=None) -> int:
     from hil.benchmark.closed_loop import case_config
     from hil.config import DEFAULT_CONFIG, load_config
-    from hil.process_run import run_realtime
+    from hil.process_run import guest_config, run_realtime
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--transport", default="udp-netns", choices=("udp-netns", "vcan", "local"))
     ap.add_argument("--hops", type=int, default=3)
     ap.add_argument("--idle", type=float, default=3.0, metavar="S")
     ap.add_argument("--rate", type=float, default=None, metavar="HZ", help="control rate (default: the config's)")
+    ap.add_argument("--guest", action="store_true",
+                    help="the leg as the vcan layer's one-CPU guest runs it (hil.process_run.guest_config)")
     ap.add_argument("--no-pin", action="store_true", help="no CPU pinning / SCHED_FIFO")
     ap.add_argument("--markdown", action="store_true")
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("-o", "--out", metavar="DIR", default=None, help="keep the logs here (default: a temp folder)")
     args = ap.parse_args(argv)
-    work = Path(tempfile.mkdtemp(prefix="hil-run-"))
-    cfg_path = case_config(DEFAULT_CONFIG, args.rate, work) if args.rate else None
+    work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="hil-run-"))
+    work.mkdir(parents=True, exist_ok=True)
+    cfg_path = guest_config(work) if args.guest else case_config(DEFAULT_CONFIG, args.rate, work) if args.rate else None
     run = run_realtime(args.transport, cfg_path=cfg_path, workdir=work, hops=args.hops, idle_s=args.idle,
                        pinned=not args.no_pin)
     f = figures(run, load_config(cfg_path))

@@ -65,9 +65,9 @@ def evaluate_truth(truth: dict | str, joints=("hip", "knee"), ignore_s: float = 
     tr = {k: np.asarray(v)[keep] for k, v in tr.items()}
     t, z, zdot, grf = t[keep], z[keep], zdot[keep], grf[keep]
     air = grf <= 0.0
-    ev = Evaluation(final_z=float(z[-1]))
+    ev = Evaluation(final_z=float(z[-1]) if len(z) else float("nan"))
     taus = {j: _col(tr, f"tau_{j}_Nm") for j in joints if f"tau_{j}_Nm" in tr}
-    ev.peak_tau_all = {j: float(np.max(np.abs(v))) for j, v in taus.items()}
+    ev.peak_tau_all = {j: float(np.max(np.abs(v))) if len(v) else float("nan") for j, v in taus.items()}
     takeoff_mask = np.zeros(len(t), bool)
     i = 1
     last_td = 0

@@ -8,7 +8,8 @@ killed). For the tests of both layers and for measuring the whole sequence.
 What runs, each its own process on the bus:
   hil emulate   real time (its physics follows the wall clock from its start), truth log; the
                 motors are off while it idles: the leg falls onto the rig as a real one lies
-  hil record    a passive third node: every frame with the kernel's timestamp (candump -L)
+  hil record    a passive third node: every frame with the kernel's timestamp (candump -L);
+                on SocketCAN can-utils' candump itself
   hil hop       the controller: bring-up, hops, lowering, safe stop; telemetry, JSON summary
 After the controller exits the emulator goes on for `settle_s`, so the truth log shows what the
 leg did after the last frame. `pinned`: emulator and controller each on a CPU of its own at
@@ -35,6 +36,26 @@ from pathlib import Path
 from hil.faults import BusTrace, CaseResult, Seen, _safe_stop
 
 ACTIONS = (None, "sigterm", "sigint", "kill-emulator")
+
+# The test bench's user-mode Linux guest has one CPU for the emulator, the controller and the
+# recorder, and every system call is slow there: measured with bench/bench_run.py --transport
+# vcan, at 500 Hz the exchange alone takes 1.5 ms (p50) and the cycles start up to 4 ms late
+# (p99), at 250 Hz under 0.5 ms: the guest holds 250 Hz. Two things of the leg are tuned for
+# 1 kHz and are scaled for it: the eq. 11 damping (K_d,z = 1000 N*s/m: with the foot on the
+# stiff ground the small mass it moves makes that term unstable below about 500 Hz, K_d dt /
+# m_foot near 2: 250 N*s/m here), and the take-off speed (at 2 m/s the landing's knee speed
+# reference is 10.1 rad/s at 1 kHz and 10.4 at 250 Hz, against the joint's 10.5 rad/s limit;
+# 1.6 m/s here leaves the margin a touchdown seen 4 ms late needs).
+GUEST_RATE_HZ = 250.0
+GUEST_OVERRIDES = {"impedance": {"K_d_N_s_per_m": [100.0, 250.0]}, "hop": {"v1_m_s": 1.6}}
+
+
+def guest_config(out_dir: Path) -> Path:
+    """The default leg as the one-CPU guest runs it in real time (see GUEST_RATE_HZ)."""
+    from hil.benchmark.closed_loop import case_config
+    from hil.config import DEFAULT_CONFIG
+
+    return case_config(DEFAULT_CONFIG, GUEST_RATE_HZ, Path(out_dir), GUEST_OVERRIDES)
 
 
 @dataclass
@@ -100,6 +121,16 @@ def _wait_phase(log: Path, phase: str, proc: subprocess.Popen, timeout_s: float)
     raise RuntimeError(f"no {phase!r} phase within {timeout_s:g} s")
 
 
+def _recorder(interface: str, chans, cargs, cfg_args, capture: Path, python: str) -> list[str]:
+    """candump on SocketCAN (C: next to nothing on a one-CPU guest), else `hil record`; both
+    write candump -L lines with the kernel's timestamps."""
+    import shutil
+
+    if interface == "socketcan" and len(chans) == 1 and shutil.which("candump"):
+        return ["sh", "-c", f'exec candump -L {chans[0]} > "{capture}"']
+    return [python, "-m", "hil.cli", "record", "-i", interface, *cargs, *cfg_args, "--json", str(capture)]
+
+
 def _frames(path: Path, channels: list[str]) -> list[Seen]:
     """The recorder's frames. A one-bus run: every frame is that bus's (python-can's log writers
     name a frame's channel only where the interface says it: udp_multicast does not)."""
@@ -147,8 +178,7 @@ def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir:
         procs: list[subprocess.Popen] = []
         result = None
         try:
-            rec = subprocess.Popen(prefix + [python, "-m", "hil.cli", "record", "-i", interface, *cargs, *cfg_args,
-                                             "--json", str(capture)],
+            rec = subprocess.Popen(prefix + _recorder(interface, chans, cargs, cfg_args, capture, python),
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(rec)
             time.sleep(0.5)           # `hil record` prints nothing until the end: let it open its buses

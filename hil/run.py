@@ -79,9 +79,9 @@ class LinkMonitor:
 
     `update(new, lost)` once per exchanged cycle: `new`, per joint, "a reading arrived since the
     last cycle" (the reply to this cycle's command, or a late one: a late reply is not a lost
-    one); `lost`, the replies given up in this cycle, net of late ones that came back (the
-    drivers' missing less late counts: hil.run.ReplyCounter), every joint without a new reading
-    when not given. Raises LinkFault when a joint has had no new reading for `stale_cycles`
+    one); `lost`, the replies this cycle is short of one per joint, negative when late ones
+    come in (hil.run.ReplyCounter: over the window, replies that never came), every joint
+    without a new reading when not given. Raises LinkFault when a joint has had no new reading for `stale_cycles`
     cycles in a row, or when more than `max_fraction` of the replies of the last `window`
     cycles were lost."""
 
@@ -151,23 +151,24 @@ def read_pose(bus: MotorBus, tries: int = 3, timeout_s: float = 0.05) -> list:
 
 
 class ReplyCounter:
-    """From the drivers' live counters, once per cycle: per joint, did a reading arrive since
-    the last call (fresh or late)? and how many replies were given up, net of late ones that
-    came back (missing less late)."""
+    """From the drivers' live reply counters, once per exchanged cycle: per joint, did a
+    reading arrive since the last call (fresh or late)? and how many replies the cycle is short
+    of one per joint: a cycle with none and the next with two (a late one) is 1 then -1, so
+    over a window a late reply is not a lost one, a reply that never comes is."""
 
     def __init__(self, bus: MotorBus):
         self._stats = list(bus.stats.values())
-        self._seen = [(st.replies, st.missing - st.late) for st in self._stats]
+        self._seen = [st.replies for st in self._stats]
 
     def update(self) -> tuple[np.ndarray, int]:
         seen = self._seen
         new = np.empty(len(seen), bool)
         lost = 0
         for i, st in enumerate(self._stats):
-            r, m = st.replies, st.missing - st.late
-            new[i] = r != seen[i][0]
-            lost += m - seen[i][1]
-            seen[i] = (r, m)
+            r = st.replies
+            new[i] = r != seen[i]
+            lost += 1 - (r - seen[i])
+            seen[i] = r
         return new, lost
 
 

@@ -28,8 +28,9 @@ BITS = {8: (111, 135), 6: (95, 115)}   # (nominal, worst-case stuffed) bits of a
 BITRATE = 1_000_000
 
 
-def case_config(base: Path, rate_Hz: float, out_dir: Path) -> Path:
-    """A copy of a config with another control rate (and a reply timeout that fits it)."""
+def case_config(base: Path, rate_Hz: float, out_dir: Path, overrides: dict | None = None) -> Path:
+    """A copy of a config with another control rate (and a reply timeout that fits it), and
+    other keys set: overrides = {table: {key: value}}."""
     import tomli_w
 
     raw = tomllib.loads(Path(base).read_text())
@@ -39,6 +40,8 @@ def case_config(base: Path, rate_Hz: float, out_dir: Path) -> Path:
     ctl = raw.setdefault("control", {})
     ctl["rate_Hz"] = float(rate_Hz)
     ctl["reply_timeout_s"] = min(ctl.get("reply_timeout_s", 0.0008), 0.8 / rate_Hz)
+    for table, keys in (overrides or {}).items():
+        raw.setdefault(table, {}).update(keys)
     path = out_dir / f"{Path(base).stem}_{int(rate_Hz)}Hz.toml"
     path.write_text(tomli_w.dumps(raw))
     return path

@@ -177,9 +177,10 @@ def markdown(ev, tau_error: dict, names, args) -> str:
     te = " ".join(f"{n.split('_')[0]} {tau_error[n]['all']['rms_Nm']:.1f} N*m ({tau_error[n]['all']['raw_rms_Nm']:.1f})"
                   for n in names)
     mode = "real time, emulator and controller as processes" if args.realtime else "lockstep"
+    span = lambda xs, unit: f"{min(xs):.3f}-{max(xs):.3f} {unit}" if xs else "-"  # noqa: E731
     rows = [
-        (f"lift-off speed ({len(hops)} hops)", f"{min(lo):.3f}-{max(lo):.3f} m/s", "2.0 +- 0.1 m/s"),
-        ("apex rise above lift-off", f"{min(apex):.3f}-{max(apex):.3f} m (spread {spread:.1%})",
+        (f"lift-off speed ({len(hops)} hops)", span(lo, "m/s"), "2.0 +- 0.1 m/s"),
+        ("apex rise above lift-off", f"{span(apex, 'm')} (spread {spread:.1%})",
          "0.204 m +- 10 %, within 2 % of each other"),
         ("standing height after the last landing", f"{ev.stand_z_m:.4f} m", "0.68 +- 0.01 m"),
         ("peak knee torque (take-off)", f"{ev.peak_tau.get('knee', float('nan')):.0f} N*m", "680 N*m +- 15 %"),

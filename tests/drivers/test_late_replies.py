@@ -48,7 +48,7 @@ def test_a_late_reply_is_new_in_the_next_cycle_a_silent_motor_is_not():
     late = _cycles(late_s=0.006)
     assert all(fresh == [True, False] for fresh, _, _ in late)    # b always misses its window
     assert all(new == [True, True] for _, new, _ in late[1:])     # ... but its reading arrives
-    assert sum(lost for _, _, lost in late) <= 1                  # and it is not lost (the last one
+    assert abs(sum(lost for _, _, lost in late)) <= 1             # and it is not lost (the last one
                                                                   # may still be on its way)
     silent = _cycles(late_s=0.0, silent=True)
     assert all(new == [True, False] and lost == 1 for _, new, lost in silent)
