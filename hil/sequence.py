@@ -52,17 +52,12 @@ class RunSequence:
     stage: str = "init"
     spans: list = field(default_factory=list)   # [stage or hop phase, t_start, t_end]
     _move: JointMove | None = None
-    _q_start: np.ndarray | None = None
     _traj: Trajectory | None = None           # reach: leg length; lower: body height; load/unload: s
     _length: float = 0.0                      # load / unload: the leg length held
 
     @property
     def done(self) -> bool:
         return self.stage == "done"
-
-    @property
-    def phase(self) -> str:
-        return self.hop.phase if self.stage == "hops" else self.stage
 
     @property
     def m(self) -> float:
@@ -112,8 +107,8 @@ class RunSequence:
 
     def _begin_move(self, t: float, data: LegData) -> None:
         b = self.bringup
-        self._q_start = self.check(data.q_a)
-        self._move = plan_move(data.q_a, self._q_start, b.qdot_max_rad_s, b.min_move_s, t, self.hop.params.order)
+        q_start = self.check(data.q_a)
+        self._move = plan_move(data.q_a, q_start, b.qdot_max_rad_s, b.min_move_s, t, self.hop.params.order)
         self._to(t, "move")
 
     def _move_step(self, t: float, data: LegData, F_hat):

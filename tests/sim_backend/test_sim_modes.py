@@ -98,7 +98,6 @@ def test_offline_stands_the_leg_and_releases_the_rig(leg_cfg):
         emu = off.emulator
         specs = emu.specs
         off.cycle([(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame) for s in specs])
-        q0 = emu.plant.q_joint
         # joint PD around the standing pose, lengthened by what the ground gives under the
         # weight, and the weight as feed-forward: the rig lets go as the leg takes the load
         q_d = stand_pose(emu)
@@ -197,7 +196,6 @@ def test_offline_step_equals_the_frame_path_bit_for_bit(leg_cfg):
         b.emulator.handle(s.motor_id, mit.Special.ENTER_MOTOR_MODE.frame)
     specs = b.emulator.specs
     maps = [JointMap(s) for s in specs]
-    q0 = a.emulator.plant.q_joint
     q_d = stand_pose(a.emulator)
     ff = weight_torques(a.emulator.plant.leg, q_d)
     cmds = [JointCommand(q_d[i] + 0.01 * (-1) ** i, 0.1, 3000.0, 80.0, ff[i] + 5.0) for i in range(2)]
