@@ -196,8 +196,9 @@ class BusTap:
 
     def start(self) -> "BusTap":
         for ch in self.channels:
-            self._buses[ch] = can.Bus(interface=self.interface, channel=ch,
-                                      receive_own_messages=False, **self.bus_kwargs)
+            self._buses[ch] = bus = can.Bus(interface=self.interface, channel=ch,
+                                            receive_own_messages=False, **self.bus_kwargs)
+            _big_receive_buffer(bus)
         for ch, bus in self._buses.items():
             th = threading.Thread(target=self._run, args=(ch, bus), daemon=True, name=f"tap-{ch}")
             th.start()
@@ -254,6 +255,26 @@ class BusTap:
     def __exit__(self, *exc) -> None:
         if not self._stop.is_set():
             self.stop()
+
+
+TAP_RCVBUF_BYTES = 8 << 20   # about 60 s of a 1 kHz two-motor bus: a tap that falls behind
+                             # for a while (a loaded one-CPU guest) must not lose frames, or
+                             # the rounds it cuts them into are wrong
+
+
+def _big_receive_buffer(bus: can.BusABC) -> None:
+    """A kernel socket under the bus (SocketCAN): a receive buffer the tap cannot overrun."""
+    import socket
+
+    sock = getattr(bus, "socket", None)
+    if sock is None:
+        return
+    force = getattr(socket, "SO_RCVBUFFORCE", None)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, force if force is not None and os.geteuid() == 0 else socket.SO_RCVBUF,
+                        TAP_RCVBUF_BYTES)
+    except OSError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, TAP_RCVBUF_BYTES)
 
 
 # --- reading the bus ------------------------------------------------------------------------

@@ -127,7 +127,8 @@ def _recorder(interface: str, chans, cargs, cfg_args, capture: Path, python: str
     import shutil
 
     if interface == "socketcan" and len(chans) == 1 and shutil.which("candump"):
-        return ["sh", "-c", f'exec candump -L {chans[0]} > "{capture}"']
+        rcvbuf = ["-r", str(8 << 20)] if os.geteuid() == 0 else []   # root: a buffer it cannot overrun
+        return ["sh", "-c", f'exec candump {" ".join(rcvbuf)} -L {chans[0]} > "{capture}"']
     return [python, "-m", "hil.cli", "record", "-i", interface, *cargs, *cfg_args, "--json", str(capture)]
 
 

@@ -118,6 +118,7 @@ def run(args) -> int:
     if ev is not None:
         summary["emulator_truth"] = ev.as_dict()
         summary["tau_hat_error"] = torque_error(log, truth, names, offset_s=ev.clock_offset_s)
+    summary["bus"] = {"interface": interface, "channels": cmap, "emulator": "process" if emu_proc else "thread"}
     if report is not None:
         summary["emulator"] = {"emulated_s": report.emulated_s, "wall_s": report.wall_s,
                                "real_time_factor": report.real_time_factor}
