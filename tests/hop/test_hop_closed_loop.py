@@ -7,6 +7,7 @@ the controller's telemetry only says when each stage ran (hil.evaluate.evaluate_
 The real-time run as separate processes is tests/hop/test_hop_realtime.py.
 """
 
+import dataclasses
 import uuid
 
 import numpy as np
@@ -22,7 +23,8 @@ APEX = 2.0 ** 2 / (2 * 9.81)
 
 
 def hop_run(tmp_path_factory, mode: str, hops: int):
-    cfg = load_config()
+    cfg = load_config()   # the safe stop's hold is not the subject here (bench/bench_safe_stop.py)
+    cfg = dataclasses.replace(cfg, control=cfg.control.model_copy(update={"safe_stop_damp_s": 0.05}))
     d = tmp_path_factory.mktemp(mode)
     cmap = {"can0": f"hop-{mode}-{uuid.uuid4().hex[:8]}"}
     truth, log = d / "truth.csv", d / "telemetry.csv"
