@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import asdict, is_dataclass
 import tempfile
 from pathlib import Path
 
@@ -36,8 +37,7 @@ def figures(run, cfg) -> dict:
         "liftoff_m_s": [h.liftoff_speed for h in ev.hops], "apex_rise_m": [h.apex_rise for h in ev.hops],
         "landing_peak_grf_N": [h.landing_peak_grf for h in ev.hops],
         "stand_z_m": ev.stand_z_m, "rest_z_m": ev.rest_z_m, "max_fall_after_landing_m_s": ev.max_fall_speed_m_s,
-        "bringup": ev.bringup.__dict__ if ev.bringup else None,
-        "lowering": ev.lowering.__dict__ if ev.lowering else None,
+        "bringup": ev.bringup, "lowering": ev.lowering,
         "stages": s.get("sequence", {}).get("spans"),
         "damped_after_rounds": stop.damped_after, "hold_ms": stop.hold_ms,
         "not_acknowledged": stop.not_acknowledged, "stop_problems": stop.problems,
@@ -51,16 +51,14 @@ def figures(run, cfg) -> dict:
 
 def markdown(f: dict) -> str:
     fmt = lambda xs, p=3: ", ".join(f"{x:.{p}f}" for x in xs)  # noqa: E731
-    b, lo = f["bringup"] or {}, f["lowering"] or {}
-    peaks = lambda st: ", ".join(f"{j} {st['peak_qdot_rad_s'][j]:.2f} rad/s / {st['peak_tau_Nm'][j]:.0f} N*m"  # noqa: E731
-                                 for j in st.get("peak_qdot_rad_s", {}))
+    stage = lambda st: f"{st.duration_s:.2f} s; peaks {st.peaks()}" if st else "-"  # noqa: E731
     rows = [
         ("exit status, hops", f"{f['exit_status']}, {f['hops_completed']}"),
         ("lift-off speed", f"{fmt(f['liftoff_m_s'])} m/s"),
         ("apex rise above lift-off", f"{fmt(f['apex_rise_m'])} m"),
         ("standing height after the last landing", f"{f['stand_z_m']:.4f} m"),
-        ("bring-up (power-on to the first descent)", f"{b.get('duration_s', float('nan')):.2f} s; peaks {peaks(b)}"),
-        ("lowering (the last stand's end to the last cycle)", f"{lo.get('duration_s', float('nan')):.2f} s; peaks {peaks(lo)}"),
+        ("bring-up (power-on to the first descent)", stage(f["bringup"])),
+        ("lowering (the last stand's end to the last cycle)", stage(f["lowering"])),
         ("fastest fall after the last landing", f"{f['max_fall_after_landing_m_s']:.3f} m/s"),
         ("at rest (end of the truth log)", f"{f['rest_z_m']:.4f} m"),
         ("safe stop", f"damping {f['damped_after_rounds']} round(s) after the last command, held "
@@ -99,9 +97,10 @@ def main(argv=None) -> int:
     run = run_realtime(args.transport, cfg_path=cfg_path, workdir=work, hops=args.hops, idle_s=args.idle,
                        pinned=not args.no_pin)
     f = figures(run, load_config(cfg_path))
+    doc = json.dumps({k: asdict(v) if is_dataclass(v) else v for k, v in f.items()}, indent=2, default=float)
     if args.json:
-        Path(args.json).write_text(json.dumps(f, indent=2, default=float))
-    print(markdown(f) if args.markdown else json.dumps(f, indent=2, default=float))
+        Path(args.json).write_text(doc)
+    print(markdown(f) if args.markdown else doc)
     print(f"files in {work}", file=sys.stderr)
     return 0 if run.returncode == 0 else 1
 

@@ -167,6 +167,11 @@ class Stage:
     peak_qdot_rad_s: dict
     peak_tau_Nm: dict
 
+    def peaks(self) -> str:
+        """'hip 0.51 rad/s, 21 N*m; knee ...': the peaks as one line."""
+        return "; ".join(f"{j} {self.peak_qdot_rad_s[j]:.2f} rad/s, {self.peak_tau_Nm[j]:.0f} N*m"
+                         for j in self.peak_qdot_rad_s)
+
 
 @dataclass
 class RunEvaluation:

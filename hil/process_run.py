@@ -40,7 +40,8 @@ ACTIONS = (None, "sigterm", "sigint", "kill-emulator")
 # The test bench's user-mode Linux guest has one CPU for the emulator, the controller and the
 # recorder, and every system call is slow there: measured with bench/bench_run.py --transport
 # vcan, at 500 Hz the exchange alone takes 1.5 ms (p50) and the cycles start up to 4 ms late
-# (p99), at 250 Hz under 0.5 ms: the guest holds 250 Hz. Two things of the leg are tuned for
+# (p99, 67 overruns in 1250 cycles), at 250 Hz 0.4-1.7 ms (p99, 1-14 overruns in 3900 cycles,
+# five runs): the guest holds 250 Hz. Two things of the leg are tuned for
 # 1 kHz and are scaled for it: the eq. 11 damping (K_d,z = 1000 N*s/m: with the foot on the
 # stiff ground the small mass it moves makes that term unstable below about 500 Hz, K_d dt /
 # m_foot near 2: 250 N*s/m here), and the take-off speed (at 2 m/s the landing's knee speed

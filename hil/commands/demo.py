@@ -145,11 +145,9 @@ def run(args) -> int:
 
 def print_truth(ev, tau_error: dict, names) -> None:
     """What the emulator measured, stage by stage (evaluate_run)."""
-    peaks = lambda st: (", ".join(f"{j} {st.peak_qdot_rad_s[j]:.2f} rad/s {st.peak_tau_Nm[j]:.0f} N*m"  # noqa: E731
-                                  for j in st.peak_qdot_rad_s))
     print("measured by the emulator (truth log):")
     if ev.bringup is not None:
-        print(f"  bring-up {ev.bringup.duration_s:.2f} s (power-on to the first descent), peaks: {peaks(ev.bringup)}")
+        print(f"  bring-up {ev.bringup.duration_s:.2f} s (power-on to the first descent), peaks: {ev.bringup.peaks()}")
     for i, h in enumerate(ev.hops, 1):
         land = f"landing peak GRF {h.landing_peak_grf:.0f} N" if h.landing_peak_grf else "no landing"
         print(f"  hop {i}: lift-off {h.liftoff_speed:.3f} m/s, apex rise {h.apex_rise:.3f} m, {land}"
@@ -157,7 +155,7 @@ def print_truth(ev, tau_error: dict, names) -> None:
     print("  peak torque at take-off: " + ", ".join(f"{k} {v:.1f} N*m" for k, v in ev.peak_tau.items()))
     print(f"  standing height after the last landing {ev.stand_z_m:.4f} m")
     if ev.lowering is not None:
-        print(f"  lowering {ev.lowering.duration_s:.2f} s, peaks: {peaks(ev.lowering)}")
+        print(f"  lowering {ev.lowering.duration_s:.2f} s, peaks: {ev.lowering.peaks()}")
     print(f"  fastest fall after the last landing {ev.max_fall_speed_m_s:.3f} m/s; at rest at {ev.rest_z_m:.4f} m "
           f"({ev.truth_after_log_s:.2f} s of truth after the controller's last cycle)")
     print("  tau_hat error (RMS over the run): " + ", ".join(
@@ -172,9 +170,6 @@ def markdown(ev, tau_error: dict, names, args) -> str:
     spread = (max(apex) - min(apex)) / (sum(apex) / len(apex)) if apex else float("nan")
     grf = [h.landing_peak_grf for h in hops if h.landing_peak_grf]
     bounced = sum(h.bounced for h in hops)
-    j = ", ".join
-    peaks = lambda st: j(f"{k} {st.peak_qdot_rad_s[k]:.2f} rad/s, {st.peak_tau_Nm[k]:.0f} N*m"  # noqa: E731
-                         for k in st.peak_qdot_rad_s)
     te = " ".join(f"{n.split('_')[0]} {tau_error[n]['all']['rms_Nm']:.1f} N*m ({tau_error[n]['all']['raw_rms_Nm']:.1f})"
                   for n in names)
     mode = "real time, emulator and controller as processes" if args.realtime else "lockstep"
@@ -191,9 +186,9 @@ def markdown(ev, tau_error: dict, names, args) -> str:
         ("landing peak ground force (after the first 5 ms)", f"{max(grf):.0f} N, {bounced} bounce(s)" if grf else "-",
          "below the stiff baseline's"),
         ("tau_hat error, RMS over the run (raw reading)", te, "below the raw reading's"),
-        ("bring-up: power-on to the first descent", f"{ev.bringup.duration_s:.2f} s; peaks {peaks(ev.bringup)}"
+        ("bring-up: power-on to the first descent", f"{ev.bringup.duration_s:.2f} s; peaks {ev.bringup.peaks()}"
          if ev.bringup else "-", "bounded speed and torque"),
-        ("lowering: the last stand's end to the last cycle", f"{ev.lowering.duration_s:.2f} s; peaks {peaks(ev.lowering)}"
+        ("lowering: the last stand's end to the last cycle", f"{ev.lowering.duration_s:.2f} s; peaks {ev.lowering.peaks()}"
          if ev.lowering else "-", ""),
         ("fastest fall after the last landing", f"{ev.max_fall_speed_m_s:.3f} m/s", "<= 0.5 m/s"),
         ("body at rest at the end", f"{ev.rest_z_m:.4f} m", "on the stand's stop (0.30 m)"),
