@@ -1,18 +1,20 @@
 """Per-cycle telemetry as CSV with a header (robot side).
 
 One row per control cycle, or every `decimate` cycles (the paper logs every 5 ms). Rows are
-flushed every `flush_rows` rows and on every event, so a crash loses at most that many rows;
-a fault is written as a row of its own with `event` set, before the safe stop, so the log
-says what happened and why. `read_log` parses a log back (tests, plots).
+handed to a writer thread (drivers.logfile.LogFile: the loop never waits on the disk) every
+`flush_rows` rows and on every event, so a crash loses at most that many rows; a fault is
+written as a row of its own with `event` set, handed over before the safe stop starts, so the
+log says what happened and why. `read_log` parses a log back (tests, plots).
 """
 
 from __future__ import annotations
 
 import csv
 import math
-import os
 from pathlib import Path
 from typing import Iterable, Sequence
+
+from drivers.logfile import LogFile
 
 
 def columns(joints: Sequence[str]) -> list[str]:
@@ -32,7 +34,7 @@ class TelemetryWriter:
         self.cols = columns(joints)
         self.decimate = max(1, int(decimate))
         self.flush_rows = max(1, int(flush_rows))
-        self._f = open(self.path, "w", newline="")
+        self._f = LogFile(self.path)     # written by a background thread: the loop never waits on the disk
         self._w = csv.writer(self._f)
         self._w.writerow(self.cols)
         self._f.flush()
@@ -60,17 +62,17 @@ class TelemetryWriter:
         self.flush()
 
     def flush(self) -> None:
+        """Hand the buffered rows to the writer thread (it writes them at once, without the loop)."""
         if self.closed:
             return
         self._f.flush()
-        os.fsync(self._f.fileno()) if self._pending >= 10 * self.flush_rows else None
         self._pending = 0
 
     def close(self) -> None:
+        """Write everything; OSError if the log could not be written."""
         if not self.closed:
-            self._f.flush()
-            self._f.close()
             self.closed = True
+            self._f.close()
 
     def __enter__(self) -> "TelemetryWriter":
         return self

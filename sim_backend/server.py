@@ -31,6 +31,7 @@ devices) are for the emulator's own tests and the truth log, never for a control
 from __future__ import annotations
 
 import collections
+import gc
 import heapq
 import math
 import threading
@@ -543,6 +544,12 @@ class BusServer:
         if not self.buses:
             self.open()
         emu = self.emulator
+        if self.realtime:
+            # A full collection of the start-up heap (Pinocchio, numpy, the codecs) stalls the
+            # replies for about 30 ms (measured: a gen-2 collection of 29 ms mid-hop, the replies
+            # 20 cycles late); frozen, later collections look only at what the run allocates.
+            gc.collect()
+            gc.freeze()
         self._t0 = time.monotonic()
         self._threads = [threading.Thread(target=self._receive, args=(ch, bus), daemon=True,
                                           name=f"emulator-rx-{ch}")

@@ -19,6 +19,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import IO, Sequence
 
+from drivers.logfile import LogFile
+
 
 def short_names(joints: Sequence[str]) -> list[str]:
     """``hip_pitch`` -> ``hip``; the full names when the short ones would collide."""
@@ -48,8 +50,8 @@ class TruthLog:
             self._f, self._own = path, False
             self.path = None
         else:
-            self.path = Path(path)
-            self._f, self._own = open(self.path, "w", newline="", encoding="utf-8"), True
+            self.path = Path(path)   # written by a background thread: the physics never waits on the disk
+            self._f, self._own = LogFile(self.path), True
         self.columns = list(cols)
         self._flush_rows = flush_rows
         self._pending = 0

@@ -1,0 +1,31 @@
+"""drivers.logfile.LogFile: what the caller writes reaches the file, in order, without the
+caller doing the write; a log that could not be written says so at close()."""
+
+import threading
+
+import pytest
+
+from drivers.logfile import LogFile
+
+
+def test_lines_arrive_in_order_written_by_another_thread(tmp_path, monkeypatch):
+    path = tmp_path / "log.csv"
+    log = LogFile(path)
+    writers = []
+    real_write = log._f.write
+    monkeypatch.setattr(log._f, "write", lambda s: (writers.append(threading.current_thread()), real_write(s))[1])
+    for i in range(1000):
+        log.write(f"{i}\n")
+        if i % 20 == 19:
+            log.flush()
+    log.close()
+    assert path.read_text().split() == [str(i) for i in range(1000)]
+    assert writers and threading.main_thread() not in writers      # the caller never wrote
+
+
+def test_a_log_that_cannot_be_written_is_an_error_at_close():
+    log = LogFile("/dev/full")              # every write fails with ENOSPC
+    log.write("x" * 100_000)
+    log.flush()
+    with pytest.raises(OSError, match="could not be written"):
+        log.close()
