@@ -545,9 +545,9 @@ class BusServer:
             self.open()
         emu = self.emulator
         if self.realtime:
-            # A full collection of the start-up heap (Pinocchio, numpy, the codecs) stalls the
-            # replies for about 30 ms (measured: a gen-2 collection of 29 ms mid-hop, the replies
-            # 20 cycles late); frozen, later collections look only at what the run allocates.
+            # A full collection of the start-up heap (Pinocchio, numpy, the codecs) takes 25-29 ms
+            # (measured); frozen once before serving, a later one, should it come mid-run, looks
+            # only at what the run allocates.
             gc.collect()
             gc.freeze()
         self._t0 = time.monotonic()
