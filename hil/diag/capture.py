@@ -17,12 +17,47 @@ however it ends, those motors are damped and disabled.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from dataclasses import dataclass
 
-from hil.diag.common import EXIT_REFUSED, DiagError
+from hil.diag.common import EXIT_FAIL, EXIT_REFUSED, DiagError
 
 
 # -- record ----------------------------------------------------------------------------------
+
+NUMBERED_FORMATS = (".blf", ".asc", ".trc")   # they store a channel number, not a name
+
+
+class Numbered:
+    """python-can's writer, with each bus's channel given as its index where the format stores a
+    number (python-can reads one off the name's trailing digits: "diag-12-081283" is 81283, and
+    BLF fails above 65535), and its first error kept (a Notifier thread would swallow it and
+    leave an empty file)."""
+
+    def __init__(self, writer, channels, numbered: bool) -> None:
+        self.writer = writer
+        self.index = {c: i for i, c in enumerate(channels)} if numbered else None
+        self.error: Exception | None = None
+
+    def __call__(self, msg) -> None:
+        self.on_message_received(msg)
+
+    def on_message_received(self, msg) -> None:
+        if self.error is not None:
+            return
+        if self.index is not None:
+            msg.channel = self.index.get(msg.channel, 0)
+        try:
+            self.writer.on_message_received(msg)
+        except Exception as e:  # noqa: BLE001 - reported by record() when it ends
+            self.error = e
+
+    def on_error(self, exc: Exception) -> None:
+        self.error = self.error or exc
+
+    def stop(self) -> None:
+        self.writer.stop()
+
 
 def record(st, channels, path: str, duration_s: float | None, on_start=None) -> dict:
     import can
@@ -36,7 +71,7 @@ def record(st, channels, path: str, duration_s: float | None, on_start=None) -> 
             counts[msg.arbitration_id] = counts.get(msg.arbitration_id, 0) + 1
 
     try:
-        writer = can.Logger(path)
+        writer = Numbered(can.Logger(path), channels, Path(path).suffix.lower() in NUMBERED_FORMATS)
     except ValueError as e:  # unknown extension
         raise DiagError(f"{path}: {e}", EXIT_REFUSED) from None
     buses = []
@@ -66,6 +101,8 @@ def record(st, channels, path: str, duration_s: float | None, on_start=None) -> 
             writer.stop()
         for b in buses:
             b.shutdown()
+    if writer.error is not None:
+        raise DiagError(f"{path}: the frames could not be written: {writer.error}", EXIT_FAIL)
     return {"command": "record", "file": str(path), "channels": list(channels),
             "duration_s": time.monotonic() - t0, "frames": sum(counts.values()),
             "frames_by_id": {f"0x{k:03X}": v for k, v in sorted(counts.items())},
