@@ -152,7 +152,6 @@ def torque_error(log: dict | str, truth: dict | str, joints: tuple[str, ...], of
 
 # --- a whole run: its stages on the truth's clock ----------------------------------------------
 
-BRINGUP_STAGES = ("move", "reach", "load")
 LOWERING_STAGES = ("lower", "unload")
 
 

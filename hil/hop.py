@@ -119,8 +119,7 @@ class HopController:
             self._start_stand(t, z_hat, first=True)
         ref, z_ref = self._reference(t, data, F_hat, z_hat, zdot_hat)
         z_hat, zdot_hat = self._estimate_body(t, data, F_hat[1])  # the phase may have changed
-        q_d = self.model.inverse_kinematics(ref.P_d)
-        qdot_d = solve2(self.model.foot_jacobian(q_d), ref.V_d)
+        q_d, qdot_d = self.joint_targets(ref)
         if self.mode == "compliant":
             gains = self.gains if ref.stance else self.flight_gains
             cmd = compliant_step(data, ref, q_d, qdot_d, gains, self.m)
@@ -201,11 +200,18 @@ class HopController:
         if self.phase == "done":
             return self._hold(p.h0 + self.sink(self.mg), stance=True), (p.h0, 0.0, 0.0)
         z, zdot, zddot, _ = self._traj.state(t)
-        # The leg is longer than the planned body height by what the foot sinks under the
-        # planned ground force m (g + a_d).
+        return self.body_reference(z, zdot, zddot), (z, zdot, zddot)
+
+    def body_reference(self, z: float, zdot: float, zddot: float) -> LegReference:
+        """The stance leg for a planned body height: longer than z by what the foot sinks under
+        the planned ground force m (g + a_d)."""
         length = z + self.sink(self.m * (G + zddot))
-        ref = LegReference(P_d=np.array([0.0, -length]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
-        return ref, (z, zdot, zddot)
+        return LegReference(P_d=np.array([0.0, -length]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
+
+    def joint_targets(self, ref: LegReference) -> tuple[np.ndarray, np.ndarray]:
+        """(q_d, qdot_d) of a leg reference: inverse kinematics, and J(q_d)^-1 V_d."""
+        q_d = self.model.inverse_kinematics(ref.P_d)
+        return q_d, solve2(self.model.foot_jacobian(q_d), ref.V_d)
 
     def _hold(self, length: float, stance: bool) -> LegReference:
         return LegReference(P_d=np.array([0.0, -length]), V_d=np.zeros(2), a_d=0.0, stance=stance)

@@ -43,18 +43,9 @@ def plot_plan(plan, path: Path) -> Path:
     return save(fig, "Planned body height (minimum jerk, eq. 4)", path, dpi=110)
 
 
-def _phase_spans_from_log(t, phase) -> list[tuple[str, float, float]]:
-    spans = []
-    start = 0
-    for i in range(1, len(t) + 1):
-        if i == len(t) or phase[i] != phase[start]:
-            spans.append((str(phase[start]), float(t[start]), float(t[i - 1])))
-            start = i
-    return spans
-
-
 def plot_run(log: dict, out_dir: Path, joints: tuple[str, ...], truth: dict | None = None) -> list[Path]:
     """The paper's figures 5 (joint torque and angle), 6 (body z, zdot, zddot) and 7 (foot)."""
+    from hil.evaluate import phase_spans
     from hil.telemetry import data_rows
 
     out_dir = Path(out_dir)
@@ -62,7 +53,7 @@ def plot_run(log: dict, out_dir: Path, joints: tuple[str, ...], truth: dict | No
     rows = data_rows(log)
     col = {k: np.asarray([log[k][i] for i in rows]) for k in log if k != "event"}
     t = col["t_s"].astype(float)
-    spans = _phase_spans_from_log(t, col["phase"])
+    spans = phase_spans(log)
     tr = {k: np.asarray(v, dtype=float) for k, v in truth.items() if k != "contact"} if truth else None
     paths = []
 

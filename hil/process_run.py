@@ -30,7 +30,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from hil.faults import BusTrace, CaseResult, Seen, _safe_stop
@@ -75,7 +75,6 @@ class RealtimeRun:
     action: str | None = None
     t_action: float | None = None          # time.time() when the test acted
     t_exit: float | None = None            # time.time() when the controller had exited
-    notes: list[str] = field(default_factory=list)
 
     def stop_check(self) -> CaseResult:
         """The safe stop as the bus shows it (hil.faults): per motor, damping first after its

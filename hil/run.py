@@ -52,9 +52,9 @@ from hil.config import G, Config
 from hil.control import LegCommand, LegData
 from hil.estimation import driver_law_torque, kalman_from_config, measured
 from hil.hop import HopController, HopFault, controller_from_config
-from hil.sequence import sequence_from_config
 from hil.loop import Clock, gc_paused, percentiles, realtime_setup
 from hil.model import load_model
+from hil.sequence import sequence_from_config
 from hil.telemetry import TelemetryWriter
 
 LOCKSTEP_REPLY_TIMEOUT_S = 2.0   # lockstep: wait for the emulator, however loaded the machine
@@ -81,9 +81,9 @@ class LinkMonitor:
     last cycle" (the reply to this cycle's command, or a late one: a late reply is not a lost
     one); `lost`, the replies this cycle is short of one per joint, negative when late ones
     come in (hil.run.ReplyCounter: over the window, replies that never came), every joint
-    without a new reading when not given. Raises LinkFault when a joint has had no new reading for `stale_cycles`
-    cycles in a row, or when more than `max_fraction` of the replies of the last `window`
-    cycles were lost."""
+    without a new reading when not given. Raises LinkFault when a joint has had no new
+    reading for `stale_cycles` cycles in a row, or when more than `max_fraction` of the
+    replies of the last `window` cycles were lost."""
 
     def __init__(self, joints, stale_cycles: int, window: int = LOSS_WINDOW_CYCLES,
                  max_fraction: float = MAX_LOSS_FRACTION):

@@ -27,8 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil.bringup import BringUpError, JointLimit, JointMove, bounded_command, check_pose, plan_move, start_pose
-from hil.config import G
-from hil.control import Gains, LegCommand, LegData, LegReference, compliant_step, force_from_torque, solve2
+from hil.control import LegCommand, LegData, LegReference, compliant_step, force_from_torque
 from hil.hop import HopController, HopInfo
 from hil.planning import Knot, Trajectory, min_jerk, rest_to_rest_s
 
@@ -45,7 +44,6 @@ class RunSequence:
     limits: tuple[JointLimit, ...]
     bringup: object                    # hil.config.Bringup
     lowering: object                   # hil.config.Lowering
-    stance_gains: Gains
     k_p_move: np.ndarray
     k_d_move: np.ndarray
 
@@ -184,8 +182,7 @@ class RunSequence:
             self._to(t, "unload")
         if self.stage == "lower":
             z, zdot, zddot, _ = self._traj.state(t)
-            length = z + self.hop.sink(self.m * (G + zddot))
-            ref = LegReference(P_d=np.array([0.0, -length]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
+            ref = self.hop.body_reference(z, zdot, zddot)
             info = self._info(data, F_hat, ref.P_d, (z, zdot, zddot))
             return self._impedance(data, ref, self.m), info
         if self.stage == "unload" and t >= self._traj.t_end:
@@ -197,7 +194,7 @@ class RunSequence:
 
     @property
     def mg(self) -> float:
-        return self.m * G
+        return self.hop.mg
 
     def _hold_weight(self, data: LegData, F_hat, s: float):
         """Eq. 11 with the share s of the weight, the leg held at self._length (plus the foot's
@@ -207,10 +204,9 @@ class RunSequence:
         return self._impedance(data, ref, s * self.m), self._info(data, F_hat, ref.P_d)
 
     def _impedance(self, data: LegData, ref: LegReference, m: float) -> LegCommand:
-        model = self.hop.model
-        q_d = model.inverse_kinematics(ref.P_d)
-        qdot_d = solve2(model.foot_jacobian(q_d), ref.V_d)
-        return compliant_step(data, ref, q_d, qdot_d, self.stance_gains, m)
+        """Eq. 11 with the mass m in its feed-forward, eq. 8-10 at the joints (the stance gains)."""
+        q_d, qdot_d = self.hop.joint_targets(ref)
+        return compliant_step(data, ref, q_d, qdot_d, self.hop.gains, m)
 
     def _info(self, data: LegData, F_hat, P_d, z_ref=(NAN, NAN, NAN)) -> HopInfo:
         z_hat = -float(data.P_a[1]) - self.hop.sink(F_hat[1])
@@ -230,12 +226,9 @@ class RunSequence:
 
 
 def sequence_from_config(cfg, hop: HopController) -> RunSequence:
-    from hil.hop import gains_from_config
-
     n = len(cfg.joints)
     b = cfg.bringup
     k_p = np.array(b.k_p_Nm_per_rad or [DEFAULT_MOVE_KP] * n, dtype=float)
     k_d = np.array(b.k_d_Nm_s_per_rad or [DEFAULT_MOVE_KD] * n, dtype=float)
     limits = tuple(JointLimit(j.name, j.q_min_rad, j.q_max_rad) for j in cfg.joints)
-    return RunSequence(hop=hop, limits=limits, bringup=b, lowering=cfg.lowering,
-                       stance_gains=gains_from_config(cfg), k_p_move=k_p, k_d_move=k_d)
+    return RunSequence(hop=hop, limits=limits, bringup=b, lowering=cfg.lowering, k_p_move=k_p, k_d_move=k_d)
