@@ -7,12 +7,26 @@
 //
 // Data: Python owns every buffer (numpy, float64, C order) and binds pointers once; a call
 // only runs substeps. Motor table: one row of MOTOR_FIELDS doubles per motor; the column
-// names are exported by hk_motor_fields() so Python never hard-codes an index.
+// names are exported by hk_motor_fields() so Python never hard-codes an index. The hk_*
+// functions (kernel.h) are bound to Python by _kernel_bindings.cpp (nanobind, the module
+// sim_backend._kernel), built with the package (CMakeLists.txt): this file includes no Python.
+//
+// Build time: Pinocchio is header-only here, and its generic joint is a boost::variant over
+// every joint type it has (25, the composite and mimic joints recursive): each algorithm is
+// instantiated for each. The kernel builds only the eight types of kernel.py's JOINT_CODES, so
+// its model is ModelTpl over the collection KernelJointsTpl below: the same joint models, the
+// same algorithms, instantiated for eight types. g++ -O3 here: 25 s and 1.5 GB for this file
+// against 106 s and 3.7 GB over the default collection (README: Installing).
+// Pinocchio asks boost::get for a mimic joint that this collection does not have: relaxed
+// get answers "not one" (nullptr), as it would for any non-mimic joint.
+#define BOOST_VARIANT_USE_RELAXED_GET_BY_DEFAULT
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
+
+#include "kernel.h"
 
 #include <cmath>
 #include <cstring>
@@ -21,6 +35,42 @@
 #include <vector>
 
 namespace pin = pinocchio;
+
+// The joint types the kernel builds (codes in hk_new, kernel.py's JOINT_CODES), as
+// pinocchio::JointCollectionDefaultTpl names them.
+template <typename _Scalar, int _Options>
+struct KernelJointsTpl {
+  typedef _Scalar Scalar;
+  static constexpr int Options = _Options;
+
+  typedef pin::JointModelRevoluteTpl<Scalar, Options, 0> JointModelRX;
+  typedef pin::JointModelRevoluteTpl<Scalar, Options, 1> JointModelRY;
+  typedef pin::JointModelRevoluteTpl<Scalar, Options, 2> JointModelRZ;
+  typedef pin::JointModelPrismaticTpl<Scalar, Options, 0> JointModelPX;
+  typedef pin::JointModelPrismaticTpl<Scalar, Options, 1> JointModelPY;
+  typedef pin::JointModelPrismaticTpl<Scalar, Options, 2> JointModelPZ;
+  typedef pin::JointModelRevoluteUnalignedTpl<Scalar, Options> JointModelRevoluteUnaligned;
+  typedef pin::JointModelPrismaticUnalignedTpl<Scalar, Options> JointModelPrismaticUnaligned;
+  typedef boost::variant<JointModelRX, JointModelRY, JointModelRZ, JointModelPX, JointModelPY,
+                         JointModelPZ, JointModelRevoluteUnaligned, JointModelPrismaticUnaligned>
+      JointModelVariant;
+
+  typedef pin::JointDataRevoluteTpl<Scalar, Options, 0> JointDataRX;
+  typedef pin::JointDataRevoluteTpl<Scalar, Options, 1> JointDataRY;
+  typedef pin::JointDataRevoluteTpl<Scalar, Options, 2> JointDataRZ;
+  typedef pin::JointDataPrismaticTpl<Scalar, Options, 0> JointDataPX;
+  typedef pin::JointDataPrismaticTpl<Scalar, Options, 1> JointDataPY;
+  typedef pin::JointDataPrismaticTpl<Scalar, Options, 2> JointDataPZ;
+  typedef pin::JointDataRevoluteUnalignedTpl<Scalar, Options> JointDataRevoluteUnaligned;
+  typedef pin::JointDataPrismaticUnalignedTpl<Scalar, Options> JointDataPrismaticUnaligned;
+  typedef boost::variant<JointDataRX, JointDataRY, JointDataRZ, JointDataPX, JointDataPY,
+                         JointDataPZ, JointDataRevoluteUnaligned, JointDataPrismaticUnaligned>
+      JointDataVariant;
+};
+
+typedef pin::ModelTpl<double, 0, KernelJointsTpl> Model;
+typedef pin::DataTpl<double, 0, KernelJointsTpl> Data;
+typedef KernelJointsTpl<double, 0> Joints;
 
 #define MOTOR_FIELDS(X)                                                                    \
   /* firmware -> physics (written by motor.py on frames and ticks) */                      \
@@ -58,9 +108,9 @@ static const char* kFieldNames =
 struct Stop { int index; double lo, hi, k, c; };
 
 struct Kernel {
-  pin::Model model;
-  pin::Data data;
-  pin::Data::Matrix6x J;
+  Model model;
+  Data data;
+  Data::Matrix6x J;
   Eigen::VectorXd tau;
   int foot = -1;                 // frame id, -1: no ground contact
   bool vector_space = true;      // q + v dt is pin.integrate (1-dof revolute/prismatic joints)
@@ -91,7 +141,7 @@ void* hk_new(int njoints, const int* types, const int* parents, const double* pl
              const double* gravity, int foot_parent, const double* foot_placement) {
   try {
     auto* k = new Kernel();
-    pin::Model& m = k->model;
+    Model& m = k->model;
     m.gravity.linear(Eigen::Vector3d(gravity[0], gravity[1], gravity[2]));
     for (int j = 0; j < njoints; ++j) {
       const double* P = placements + 12 * j;
@@ -102,14 +152,14 @@ void* hk_new(int njoints, const int* types, const int* parents, const double* pl
       std::string name = "j" + std::to_string(j + 1);
       pin::JointIndex id;
       switch (types[j]) {
-        case 1: id = m.addJoint(parents[j], pin::JointModelRX(), M, name); break;
-        case 2: id = m.addJoint(parents[j], pin::JointModelRY(), M, name); break;
-        case 3: id = m.addJoint(parents[j], pin::JointModelRZ(), M, name); break;
-        case 4: id = m.addJoint(parents[j], pin::JointModelPX(), M, name); break;
-        case 5: id = m.addJoint(parents[j], pin::JointModelPY(), M, name); break;
-        case 6: id = m.addJoint(parents[j], pin::JointModelPZ(), M, name); break;
-        case 7: id = m.addJoint(parents[j], pin::JointModelRevoluteUnaligned(ax), M, name); break;
-        case 8: id = m.addJoint(parents[j], pin::JointModelPrismaticUnaligned(ax), M, name); break;
+        case 1: id = m.addJoint(parents[j], Joints::JointModelRX(), M, name); break;
+        case 2: id = m.addJoint(parents[j], Joints::JointModelRY(), M, name); break;
+        case 3: id = m.addJoint(parents[j], Joints::JointModelRZ(), M, name); break;
+        case 4: id = m.addJoint(parents[j], Joints::JointModelPX(), M, name); break;
+        case 5: id = m.addJoint(parents[j], Joints::JointModelPY(), M, name); break;
+        case 6: id = m.addJoint(parents[j], Joints::JointModelPZ(), M, name); break;
+        case 7: id = m.addJoint(parents[j], Joints::JointModelRevoluteUnaligned(ax), M, name); break;
+        case 8: id = m.addJoint(parents[j], Joints::JointModelPrismaticUnaligned(ax), M, name); break;
         default: g_error = "joint " + std::to_string(j + 1) + ": unsupported joint type code "
                            + std::to_string(types[j]); delete k; return nullptr;
       }
@@ -126,8 +176,8 @@ void* hk_new(int njoints, const int* types, const int* parents, const double* pl
                                            pin::SE3(R, Eigen::Vector3d(P[9], P[10], P[11])),
                                            pin::OP_FRAME));
     }
-    k->data = pin::Data(m);
-    k->J = pin::Data::Matrix6x::Zero(6, m.nv);
+    k->data = Data(m);
+    k->J = Data::Matrix6x::Zero(6, m.nv);
     k->tau = Eigen::VectorXd::Zero(m.nv);
     return k;
   } catch (const std::exception& e) {
@@ -137,6 +187,8 @@ void* hk_new(int njoints, const int* types, const int* parents, const double* pl
 }
 
 void hk_free(void* h) { delete static_cast<Kernel*>(h); }
+int hk_nq(void* h) { return static_cast<Kernel*>(h)->model.nq; }
+int hk_nv(void* h) { return static_cast<Kernel*>(h)->model.nv; }
 
 void hk_set_contact(void* h, double k_ground, double c_ground, double mu, double b_ground,
                     int vector_space, int hunt_crossley, double exponent, double alpha) {
@@ -163,8 +215,8 @@ void hk_bind(void* h, double* q, double* v, double* motors, int n_motors, double
 
 // One substep's rigid-body part (plant.py's docstring): stops, ground, aba, Euler.
 static void plant_step(Kernel& k, double dt) {
-  pin::Model& m = k.model;
-  pin::Data& d = k.data;
+  Model& m = k.model;
+  Data& d = k.data;
   const int nv = m.nv;
   Eigen::Map<Eigen::VectorXd> q(k.q, m.nq), v(k.v, nv);
   Eigen::VectorXd& tau = k.tau;

@@ -8,9 +8,12 @@
 #                 has CAN (created with tools/vcan/setup-vcan.sh when root), otherwise inside
 #                 user-mode Linux (tools/vcan/uml-run), booted once for the whole layer.
 #
-# Sets itself up on a fresh clone: creates .venv (pip install -e '.[test]'), builds the emulator's
-# physics kernel (python -m sim_backend.kernel: g++, about a minute, once) and, as root on
-# Debian, apt-installs what the vcan layer needs (tools/vcan/install-deps.sh).
+# Sets itself up on a fresh clone: as root on Debian, apt-installs g++ when there is no C++
+# compiler, creates .venv and runs pip install -e '.[test]', which builds the emulator's physics
+# kernel (the module sim_backend._kernel, CMakeLists.txt: about 40 s; cmake and ninja come from
+# PyPI when the machine has none), again whenever the kernel's sources or pyproject.toml change;
+# checks the kernel loads (python -m sim_backend.kernel), and apt-installs what the vcan layer
+# needs (tools/vcan/install-deps.sh).
 #
 # Environment:
 #   HIL_REQUIRE_VCAN=1   a vcan0 that cannot be had is an error (CI sets it), not a skip
@@ -50,11 +53,22 @@ ensure_venv() {
             fi
         fi
     fi
-    # Reinstall when pyproject.toml changed or the package is not importable from this tree.
+    # Reinstall when the build's inputs changed (pyproject.toml, the kernel's sources: the
+    # editable install holds a compiled copy of the kernel) or the package is not importable.
     local stamp=.venv/.hil-install-stamp want
-    want="$(sha256sum pyproject.toml | cut -c1-64) $ROOT"
+    want="$(cat pyproject.toml CMakeLists.txt sim_backend/kernel.cpp sim_backend/kernel.h \
+        sim_backend/_kernel_bindings.cpp | sha256sum | cut -c1-64) $ROOT"
     if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] ||
-        ! "$PY" -c 'import hil, can, pytest' >/dev/null 2>&1; then
+        ! "$PY" -c 'import hil, can, pytest, sim_backend._kernel' >/dev/null 2>&1; then
+        # the kernel's build needs Python.h (Debian's python3 has it in python3-dev)
+        if ! "$PY" -c 'import os, sys, sysconfig
+sys.exit(not os.path.isfile(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' &&
+            [ "$is_root" = 1 ] && command -v apt-get >/dev/null; then
+            say "apt-get install python3-dev (the emulator's physics kernel is a Python extension)"
+            DEBIAN_FRONTEND=noninteractive apt-get update -qq &&
+                DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-dev </dev/null ||
+                die "cannot install python3-dev"
+        fi
         say "pip install -e '.[test]'"
         "$PY" -m pip install -q -e '.[test]' </dev/null || die "pip install -e '.[test]' failed"
         echo "$want" >"$stamp"
@@ -140,16 +154,17 @@ run_vcan_layer() {
 }
 
 t_all=$(now)
-ensure_venv
-# the emulator's physics kernel (sim_backend/kernel.cpp): compiled once, cached; both layers
-# (and the UML guest, which sees this tree read-only) load the same library
+# the emulator's physics kernel (sim_backend/kernel.cpp) is compiled by pip install, so the
+# compiler comes first; both layers (and the UML guest, which sees this tree and its .venv
+# read-only) load the module the editable install put in .venv
 if ! command -v "${CXX:-g++}" >/dev/null && [ "$is_root" = 1 ] && command -v apt-get >/dev/null; then
-    say "apt-get install g++ (the emulator's physics kernel is C++)"
+    say "apt-get install g++ (pip install builds the emulator's physics kernel, C++)"
     DEBIAN_FRONTEND=noninteractive apt-get update -qq &&
         DEBIAN_FRONTEND=noninteractive apt-get install -y -qq g++ </dev/null || die "cannot install g++"
 fi
-say "emulator physics kernel: $PY -m sim_backend.kernel"
-"$PY" -m sim_backend.kernel || die "the emulator's physics kernel did not build (message above)"
+ensure_venv
+say "emulator physics kernel: $PY -m sim_backend.kernel (built by pip install; does it load?)"
+"$PY" -m sim_backend.kernel || die "the emulator's physics kernel does not load (message above)"
 bash tools/vcan/install-deps.sh >&2 || notes+=("can-utils missing: the cansend/candump tests will fail")
 for layer in $layers; do
     case "$layer" in

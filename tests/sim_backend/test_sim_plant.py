@@ -182,29 +182,6 @@ def test_kernel_refuses_a_joint_it_does_not_know():
                       np.zeros(3))
 
 
-def test_kernel_build_names_a_missing_compiler(tmp_path, monkeypatch):
-    from sim_backend import kernel
-
-    monkeypatch.setenv("HIL_KERNEL_DIR", str(tmp_path))
-    monkeypatch.setenv("CXX", "no-such-c++-compiler")
-    with pytest.raises(kernel.KernelBuildError, match="C\\+\\+17 compiler.*no-such-c\\+\\+-compiler"):
-        kernel.build(verbose=False)
-    assert [p.name for p in tmp_path.iterdir()] == [".build.lock"]   # no half-built library
-
-
-def test_kernel_library_already_built_is_found_before_a_writable_dir(tmp_path, monkeypatch):
-    """Inside the UML guest the tree may be read-only: a library built there is still used."""
-    from sim_backend import kernel
-
-    empty, built = tmp_path / "empty", tmp_path / "built"
-    monkeypatch.setattr(kernel, "_cache_dirs", lambda: [empty, built])
-    built.mkdir()
-    name = kernel.library_path().name            # not built anywhere yet: the first writable
-    assert kernel.library_path().parent == empty
-    (built / name).write_bytes(b"")
-    assert kernel.library_path() == built / name
-
-
 def test_a_state_that_is_not_finite_stops_the_step_with_its_name(leg_cfg):
     from sim_backend.kernel import PlantDiverged
 
