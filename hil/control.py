@@ -31,7 +31,10 @@ from hil.config import G
 Z_HAT = np.array([0.0, 1.0])
 
 
-@dataclass(frozen=True)
+# Per-tick plain data (LegData, LegReference, LegCommand, hil.hop.HopInfo): slotted, not
+# frozen: a frozen dataclass's __init__ sets each field through object.__setattr__, 3x the cost,
+# and these are built every tick. Treat them as immutable all the same.
+@dataclass(slots=True)
 class LegData:
     """What the controller knows this tick (from reply frames only), joint side."""
 
@@ -47,7 +50,7 @@ class LegData:
     g: np.ndarray          # the links' gravity torques at q_a
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class LegReference:
     """The planned foot motion this tick (from the body-height plan)."""
 
@@ -57,7 +60,7 @@ class LegReference:
     stance: bool           # gravity feed-forward only when the foot can push on the ground
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class LegCommand:
     """What goes to the joints this tick (one MIT frame per joint), joint side."""
 
@@ -84,7 +87,7 @@ def impedance_force(P_a, V_a, P_d, V_d, a_d: float, K_p, K_d, m: float, stance: 
     """eq. 11: F = K_p (P_a - P_d) + K_d (V_a - V_d) + m (g + a_d) z_hat (the last term in stance)."""
     F = K_p * (P_a - P_d) + K_d * (V_a - V_d)
     if stance:
-        F = F + m * (G + a_d) * Z_HAT
+        F[1] += m * (G + a_d)     # m (g + a_d) z_hat, in place: F is this call's own array
     return F
 
 

@@ -63,7 +63,7 @@ class HopFault(RuntimeError):
     """The hop cannot go on (e.g. no lift-off detected); the runner stops the motors safely."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)      # per-tick plain data, as hil.control's (built every tick)
 class HopInfo:
     phase: str
     z_d: float
@@ -120,6 +120,10 @@ class HopController:
         self.durations = self.durations or choose_durations(self.params)
         self.m = self.m or self.model.mass_kg
         self.mg = self.m * G
+        # the limits as plain floats for the per-tick checks (saturate, _speed_excess)
+        self._tau_max = None if self.tau_max is None else [float(x) for x in self.tau_max]
+        self._qdot_ref_max = (None if self.qdot_max is None
+                              else [REFERENCE_SPEED_SHARE * float(x) for x in self.qdot_max])
         if self.mode == "stiff-buffered" and self.buffered_k_dq is None:
             self.buffered_k_dq = buffered_damping(self.model, self.params.h2, self.stiff_k_pq, self.m).k_dq
 
@@ -246,7 +250,8 @@ class HopController:
         """The feed-forward cut to the joints' torque limits, counted: a request beyond what the
         actuator gives (a late reading at touchdown on a plant stiffer than the model) is
         saturation, as the drive would apply it, not a controller error."""
-        if self.tau_max is None or np.all(np.abs(cmd.tau_ff) <= self.tau_max):
+        # plain floats: numpy's reductions cost 3 us on 2-vectors, every tick
+        if self.tau_max is None or all(-m <= t <= m for t, m in zip(cmd.tau_ff.tolist(), self._tau_max)):
             return cmd
         self.torque_saturated += 1
         return replace(cmd, tau_ff=np.clip(cmd.tau_ff, -self.tau_max, self.tau_max))
@@ -255,7 +260,7 @@ class HopController:
         """By how much joint speeds ``qdot`` exceed REFERENCE_SPEED_SHARE of the limits (>= 1)."""
         if self.qdot_max is None:
             return 1.0
-        return max(1.0, float(np.max(np.abs(qdot) / (REFERENCE_SPEED_SHARE * self.qdot_max))))
+        return max(1.0, *(abs(v) / m for v, m in zip(qdot.tolist(), self._qdot_ref_max)))
 
     def _hold(self, length: float, stance: bool) -> LegReference:
         return LegReference(P_d=np.array([0.0, -length]), V_d=np.zeros(2), a_d=0.0, stance=stance)

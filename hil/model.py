@@ -74,7 +74,17 @@ class LegModel:
 
     def gravity_torques(self, q: np.ndarray, h: float = 0.0) -> np.ndarray:
         """g(q): the links' own gravity torques on the joints (the generalized gravity's joint
-        rows; it depends on q only, not on contact)."""
+        rows; it depends on q only, not on contact). In closed form when the leg is a planar
+        2-link chain (`gravity_closed_form`), else from Pinocchio."""
+        c = self._g_coeffs
+        if c is not None:
+            q1, q12 = q[0], q[0] + q[1]
+            g2 = c[2] * math.cos(q12) + c[3] * math.sin(q12)
+            return np.array([c[0] * math.cos(q1) + c[1] * math.sin(q1) + g2, g2])
+        return self.gravity_torques_pin(q, h)
+
+    def gravity_torques_pin(self, q: np.ndarray, h: float = 0.0) -> np.ndarray:
+        """g(q) from Pinocchio's generalized gravity (the reference for the closed form)."""
         x = self._x_scratch
         if self.body_index is not None:
             x[self.body_index] = h
@@ -88,6 +98,8 @@ class LegModel:
         object.__setattr__(self, "_data", self.model.createData())
         object.__setattr__(self, "_x_scratch", pin.neutral(self.model))
         object.__setattr__(self, "_q_index_list", list(self.q_index))
+        object.__setattr__(self, "_g_coeffs", None)
+        object.__setattr__(self, "_g_coeffs", gravity_closed_form(self))
 
     def foot_position_pin(self, q: np.ndarray) -> np.ndarray:
         """P from Pinocchio (reference for the closed form): foot minus hip, (x, z)."""
@@ -183,6 +195,38 @@ def inverse_kinematics(l1: float, l2: float, px: float, pz: float) -> np.ndarray
     q2 = math.acos(c2)
     q1 = math.atan2(-px, -pz) - math.atan2(l2 * math.sin(q2), l1 + l2 * c2)
     return np.array([q1, q2])
+
+
+def gravity_closed_form(leg: LegModel, tol: float = 1e-9) -> tuple[float, float, float, float] | None:
+    """The links' gravity torques of a planar 2-link leg (parallel joint axes, perpendicular to
+    gravity) are exactly
+
+        g_2 = a_2 cos(q1 + q2) + b_2 sin(q1 + q2)
+        g_1 = a_1 cos(q1) + b_1 sin(q1) + g_2
+
+    (the potential energy is linear in those sines and cosines, whatever the links' masses and
+    centres of mass). The coefficients (a_1, b_1, a_2, b_2) fitted to Pinocchio at a few poses,
+    then checked against it at others and at other body heights: 1 us a tick instead of 5-8
+    through Pinocchio. None when the leg is not such a chain (the check fails): Pinocchio then."""
+    if len(leg.q_index) != 2:
+        return None
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(-1.5, 1.5, (8, 2))
+    G_pin = np.array([leg.gravity_torques_pin(q) for q in Q])
+    q12 = Q[:, 0] + Q[:, 1]
+    A2 = np.column_stack([np.cos(q12), np.sin(q12)])
+    a2b2 = np.linalg.lstsq(A2, G_pin[:, 1], rcond=None)[0]
+    A1 = np.column_stack([np.cos(Q[:, 0]), np.sin(Q[:, 0])])
+    a1b1 = np.linalg.lstsq(A1, G_pin[:, 0] - A2 @ a2b2, rcond=None)[0]
+    coeffs = (float(a1b1[0]), float(a1b1[1]), float(a2b2[0]), float(a2b2[1]))
+    scale = max(1.0, float(np.abs(G_pin).max()))
+    for q, h in zip(rng.uniform(-2.5, 2.5, (8, 2)), rng.uniform(-1.0, 1.0, 8)):
+        q1, q12_ = q[0], q[0] + q[1]
+        g2 = coeffs[2] * math.cos(q12_) + coeffs[3] * math.sin(q12_)
+        g = (coeffs[0] * math.cos(q1) + coeffs[1] * math.sin(q1) + g2, g2)
+        if np.abs(np.subtract(g, leg.gravity_torques_pin(q, h))).max() > tol * scale:
+            return None
+    return coeffs
 
 
 # --- loading ---------------------------------------------------------------------------------

@@ -207,10 +207,19 @@ class RunSequence:
         """Eq. 11 with the mass m in its feed-forward, eq. 8-10 at the joints (the stance gains;
         lowering.K_d_N_s_per_m on the way down and in the unload), saturated as the hop's."""
         q_d, qdot_d = self.hop.joint_targets(ref)
-        gains = self.hop.gains
-        if self.stage in ("lower", "unload") and len(self.lowering.K_d_N_s_per_m):
-            gains = replace(gains, K_d=np.array(self.lowering.K_d_N_s_per_m, dtype=float))
+        gains = self._lowering_gains if self.stage in ("lower", "unload") else self.hop.gains
         return self.hop.saturate(compliant_step(data, ref, q_d, qdot_d, gains, m))
+
+    @property
+    def _lowering_gains(self):
+        """The stance gains with lowering.K_d_N_s_per_m, built once (not every tick)."""
+        g = self.__dict__.get("_lower_gains")
+        if g is None:
+            g = self.hop.gains
+            if len(self.lowering.K_d_N_s_per_m):
+                g = replace(g, K_d=np.array(self.lowering.K_d_N_s_per_m, dtype=float))
+            self.__dict__["_lower_gains"] = g
+        return g
 
     def _info(self, data: LegData, F_hat, P_d, z_ref=(NAN, NAN, NAN)) -> HopInfo:
         z_hat = -float(data.P_a[1]) - self.hop.sink(F_hat[1])
