@@ -32,6 +32,12 @@ Public API::
             Enabled joints get their command, damped joints damping, disabled
             joints a query (a reply without torque).  Faults are raised after
             the states are stored in ``last_states``.
+        send(commands, timeout_s=None); collect() -> list[JointState]
+            cycle() in two halves, for a loop that sends its command as soon
+            as it has computed it and reads the replies at its next tick (they
+            arrive while it sleeps): what send() sent, collect() gathers,
+            waiting at most until ``timeout_s`` after the send; replies that
+            came before are read at once.  cycle() is send() then collect().
         enable(joints=None) -> list[JointState]
                                  query (zero gains: clears the firmware's
                                  stored command), refuse if outside the soft
@@ -381,6 +387,7 @@ class MotorBus:
         self._stopping = False  # inside the safe stop: replies are acknowledgements, not late
         self._stop_report: StopReport | None = None
         self.last_states: list[JointState] = []
+        self._deadline: float | None = None   # an exchange sent, not collected: until when
         factory = bus_factory if bus_factory is not None else can.Bus
         use_filters = (interface == "socketcan") if kernel_filters == "auto" \
             else bool(kernel_filters)
@@ -508,7 +515,23 @@ class MotorBus:
     # -- the control cycle --------------------------------------------------------
     def cycle(self, commands: Sequence[JointCommand | None],
               timeout_s: float | None = None) -> list[JointState]:
+        self.send(commands, timeout_s)
+        return self.collect()
+
+    def collect(self) -> list[JointState]:
+        """The replies to what send() sent (see the module doc)."""
         self._check_open()
+        if self._deadline is None:
+            raise RuntimeError("collect() without a send() before it")
+        return self._collect_phase(True, True)
+
+    def send(self, commands: Sequence[JointCommand | None],
+             timeout_s: float | None = None) -> None:
+        """Every motor's frame for ``commands``, limits checked first; collect() reads the
+        replies (see the module doc)."""
+        self._check_open()
+        if self._deadline is not None:    # an exchange still open: its replies come first
+            self._collect_phase(True, True)
         motors = self._motors
         if len(commands) != len(motors):
             raise ValueError(f"cycle needs {len(motors)} commands, got {len(commands)}")
@@ -543,10 +566,16 @@ class MotorBus:
                 m.out = m.adapter.damping_frames(m.kd_damp)
             else:
                 m.out = m.adapter.query_frames()
-        return self._exchange(self.reply_timeout_s if timeout_s is None else timeout_s)
+        self._send_phase(self.reply_timeout_s if timeout_s is None else timeout_s)
 
     def _exchange(self, timeout_s: float, required: bool = True,
                   check: bool = True) -> list[JointState]:
+        if self._deadline is not None:    # a send() not collected yet: collect it first
+            self._collect_phase(True, True)
+        self._send_phase(timeout_s)
+        return self._collect_phase(required, check)
+
+    def _send_phase(self, timeout_s: float) -> None:
         buses = self._buses
         for b in buses:
             self._drain(b)
@@ -571,8 +600,11 @@ class MotorBus:
                 for m in self._motors:
                     m.awaiting = False
                 raise fault from e
-        deadline = _monotonic() + timeout_s
-        for b in buses:
+        self._deadline = _monotonic() + timeout_s
+
+    def _collect_phase(self, required: bool, check: bool) -> list[JointState]:
+        deadline, self._deadline = self._deadline, None
+        for b in self._buses:
             waiting = 0
             for m in b.motors:
                 if m.awaiting:
@@ -869,6 +901,9 @@ class MotorBus:
                 return
             self._closed = True
             _open_buses.discard(self)
+            self._deadline = None    # a send() not collected: the stop's frames come first
+            for m in self._motors:
+                m.awaiting = False
             self._safe_stop(pending)
             for b in self._buses:
                 try:

@@ -694,7 +694,7 @@ def _hook(c: Case, cfg, tap: BusTap, fired: dict) -> Callable | None:
         if c.hook == "raise":
             raise RuntimeError(f"injected controller exception at cycle {cycle} (fault matrix)")
         if c.hook == "limit":
-            fired["cycle"] = cycle + 1    # it would reach the motors in the next cycle
+            fired["cycle"] = cycle        # sent at this cycle's end (hil.run): refused there
             tau = cmd.tau_ff.copy()
             tau[knee] = 1.5 * tau_max
             return dataclasses.replace(cmd, tau_ff=tau)

@@ -78,10 +78,18 @@ class Clock:
         self.stats.bus_us.append((now - self._start) * 1e6)
         self._start = now
 
+    def sent(self) -> None:
+        """Mark the end of the commands' send (after done()): added to this cycle's bus time."""
+        now = time.perf_counter()
+        self.stats.bus_us[-1] += (now - self._start) * 1e6
+        self._start = now
+
     def done(self) -> float:
         """Mark the end of the cycle's work; returns its host compute time (after io_done) in us."""
-        us = (time.perf_counter() - self._start) * 1e6
+        now = time.perf_counter()
+        us = (now - self._start) * 1e6
         self.stats.compute_us.append(us)
+        self._start = now
         return us
 
 

@@ -1,7 +1,13 @@
 """Run the hop on a motor bus: the real-time loop around the controller (robot side).
 
-    wait for the cycle's deadline -> send every joint's command and collect the replies
-    -> Kalman step -> controller step -> log the cycle
+    wait for the cycle's deadline -> collect the replies to the last tick's commands -> Kalman
+    step -> controller step -> send every joint's command -> log the cycle
+
+The commands go out as soon as they are computed, and their replies are read at the next tick:
+they come back while the loop sleeps (a 1 Mbit/s bus with two motors takes about 0.45 ms for
+two commands and two replies), so the bus's round trip is not part of the cycle, and the
+command acts a period sooner than if it waited for the next tick to be sent. A reply not in by
+the next tick (reply_timeout_s after its command, at the latest) is missing, as before.
 
 The same code runs a real leg (socketcan can0) or the emulator (vcan0, or python-can's
 virtual bus in-process); it knows only what the reply frames say. Every way out (the hop's
@@ -260,8 +266,8 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                         if clock.stats.consecutive_overruns >= max_overruns:
                             raise HopFault(f"{clock.stats.consecutive_overruns} cycles in a row started more "
                                            f"than one period late: the loop cannot keep {cfg.control.rate_Hz:g} Hz")
-                        if cmds is not None:
-                            states = bus.cycle(cmds, timeout)
+                        if cmds is not None:       # the replies to what the last tick sent
+                            states = bus.collect()
                             in_force, last = last, sent
                         clock.io_done()
                         q_a, qdot_a, tau_meas, _ = measured(states, n)
@@ -281,13 +287,17 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             if tel:
                                 tel.event(t, clock.k - 1, info.phase, f"phase {info.phase}")
                             phase = info.phase
-                        cmds = [JointCommand(float(cmd.q_d[i]), float(cmd.qdot_d[i]), float(cmd.k_pq[i]),
-                                             float(cmd.k_dq[i]), float(cmd.tau_ff[i])) for i in range(n)]
+                        cmds = list(map(JointCommand, cmd.q_d.tolist(), cmd.qdot_d.tolist(), cmd.k_pq.tolist(),
+                                        cmd.k_dq.tolist(), cmd.tau_ff.tolist()))
                         sent = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
                         compute_us = clock.done()
+                        final = seq.done or (max_cycles is not None and clock.stats.cycles >= max_cycles)
+                        if not final:              # the final tick's command is not sent: the stop follows
+                            bus.send(cmds, timeout)    # now, not at the next tick: see the module doc
+                            clock.sent()
                         if tel:
                             tel.row(clock.k - 1, _row(t, clock, info, cmd, data, bus, compute_us))
-                        if max_cycles is not None and clock.stats.cycles >= max_cycles:
+                        if final:
                             break
                 # The body rests on its stop, unloaded: the context damps, then disables.
             except BaseException as e:  # a fault, Ctrl-C, SIGTERM, a bug: log it, then the

@@ -41,6 +41,7 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
         states = bus.enable()
         q0 = np.array([s.q_rad for s in states])
         zeros = np.zeros(n)
+        kp_list, kd_list, zeros_list = kp.tolist(), kd.tolist(), [0.0] * n
         in_force = sent = last = (q0, zeros, zeros, zeros, zeros)
         kf.reset(zeros)
         cmds = None
@@ -48,8 +49,8 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
             with gc_paused():
                 for _ in range(cycles):
                     t = clock.wait()
-                    if cmds is not None:
-                        states = bus.cycle(cmds, cfg.control.reply_timeout_s)
+                    if cmds is not None:       # as hil.run: sent at the last tick, read now
+                        states = bus.collect()
                         in_force, last = last, sent
                     clock.io_done()
                     q, qdot, tau, fresh = measured(states, n)
@@ -57,10 +58,11 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
                     w = 2 * math.pi * 0.5
                     q_d = q0 + 0.5 * math.sin(w * t)
                     qdot_d = np.full(n, 0.5 * w * math.cos(w * t))
-                    cmds = [JointCommand(float(q_d[i]), float(qdot_d[i]), float(kp[i]), float(kd[i]), 0.0)
-                            for i in range(n)]
+                    cmds = list(map(JointCommand, q_d.tolist(), qdot_d.tolist(), kp_list, kd_list, zeros_list))
                     sent = (q_d, qdot_d, zeros, kp, kd)
                     clock.done()
+                    bus.send(cmds, cfg.control.reply_timeout_s)
+                    clock.sent()
         except Exception as e:  # a fault ends the case; the bus context stops the motors
             error = f"{type(e).__name__}: {e}"
         stats = bus.stats

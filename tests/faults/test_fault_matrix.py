@@ -136,7 +136,9 @@ def test_exception_inside_the_controller(results):
 def test_command_outside_the_limits_never_reaches_the_motors(results):
     r = result(results, "limit")
     check_stop(r, "LimitFault", 1)
-    assert r.damped_after == 0          # damping went out in place of the refused command
+    # damping went out in the refused command's place: the round after the fault cycle's, as
+    # hil.run sends a tick's command at the end of that tick, where the bus refused it
+    assert r.damped_after == 1
 
 
 @pytest.mark.parametrize("key,kind", [("sigint", "KeyboardInterrupt"), ("sigterm", "Terminated")])
