@@ -3,7 +3,8 @@
 What a vcan0 gives (several processes on one bus, every frame to every other node, kernel
 sockets, error frames) without kernel CAN support, root, or any network: each bus binds a
 socket in the channel's folder (``$HIL_LOCAL_CAN_DIR/<channel>/``, default
-``/tmp/hil-can-<uid>/<channel>/``) and sends every frame to every other socket there. A node
+``/tmp/hil-can-<uid>/<channel>/``) and sends every frame to every other socket there (the
+folder is read again every PEER_RESCAN_S; a node heard from is a peer at once). A node
 that has gone (its socket file left behind) is forgotten at the first send that finds it;
 one whose queue is full misses that frame (counted: ``dropped``), as a node that cannot keep up.
 
@@ -92,6 +93,7 @@ class LocalBus(can.BusABC):
         self._sock.setblocking(False)
         self._own = receive_own_messages
         self._peers: list[str] = []
+        self._known: set[str] = {self._path}   # peers, and this node
         self._scanned = -1.0
         self.dropped = 0
         super().__init__(channel=channel, **kwargs)
@@ -100,15 +102,20 @@ class LocalBus(can.BusABC):
 
     def _recv_internal(self, timeout: float | None):
         try:
-            raw = self._sock.recv(128)
+            raw, sender = self._sock.recvfrom(128)
         except BlockingIOError:
             if timeout is not None and timeout <= 0:
                 return None, False
             if not select.select([self._sock], [], [], timeout)[0]:
                 return None, False
-            raw = self._sock.recv(128)
+            raw, sender = self._sock.recvfrom(128)
         except OSError as e:
             raise can.CanOperationError(f"local bus {self.channel}: receive failed: {e.strerror}") from e
+        if sender and sender not in self._known:
+            # a node that joined since the last scan: it hears our next frame (an answer to
+            # its first one), not only after the next rescan
+            self._peers.append(sender)
+            self._known.add(sender)
         return unpack(raw, self.channel), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -123,6 +130,7 @@ class LocalBus(can.BusABC):
                 self.dropped += 1              # that node's queue is full: it misses this frame
             except (ConnectionRefusedError, FileNotFoundError):
                 self._peers.remove(path)       # a node that has gone
+                self._known.discard(path)
                 if path != self._path:
                     _unlink(path)
             except OSError as e:
@@ -138,6 +146,7 @@ class LocalBus(can.BusABC):
             raise can.CanOperationError(f"local bus {self.channel}: {self._dir}: {e.strerror}") from e
         self._peers = [p for p in (str(self._dir / n) for n in names if n.endswith(".sock"))
                        if p != self._path or self._own]
+        self._known = set(self._peers) | {self._path}
         self._scanned = now
 
     def fileno(self) -> int:

@@ -24,7 +24,8 @@ Time: emulated, never the wall clock. Two ways to advance it:
 Either way every frame heard and sent is counted on its channel's wire, so the bus load is
 measured (``EmulatorStats.bus_load``); in lockstep the replies still come at once.
 
-Transports: ``BusServer`` (python-can buses, any interface; one receive thread per channel),
+Transports: ``BusServer`` (python-can buses, any interface; in real time one thread waiting on
+every bus's socket and the clock at once, else one receive thread per channel),
 ``EmulatorThread`` (a BusServer in a background thread, for tests of the controller on a
 ``virtual`` bus), ``SimBus`` (a python-can ``BusABC`` that calls ``handle`` synchronously: the
 drivers' ``MotorBus(bus_factory=...)`` runs on it with no thread and no wall clock), and
@@ -41,6 +42,7 @@ import ctypes
 import gc
 import heapq
 import math
+import selectors
 import statistics
 import threading
 import time
@@ -547,8 +549,12 @@ class BusServer:
     """Serve an ``Emulator`` on python-can buses (one per channel of its joint map).
 
     Real time, a reply is sent at its departure time on the wire (often 0.1-0.3 ms after its
-    command): each receive thread waits for the next frame or the next departure, whichever
-    comes first (the clock thread may be asleep for up to a period, or busy with the physics).
+    command). Where every bus has a socket (``fileno``: socketcan, local, udp_multicast) one
+    thread waits on all of them and on the clock at once (``selectors``): the next frame, the
+    next departure or the next period, whichever comes first. No thread hands the GIL to
+    another: with a receive thread per bus and a clock thread, 12 motors on 4 buses took about
+    2 ms to answer, each wake-up waiting its turn for the interpreter. Buses without a socket
+    (python-can's ``virtual``), and lockstep, keep a receive thread per bus.
     """
 
     def __init__(self, emulator: Emulator, interface: str = "socketcan", *,
@@ -672,9 +678,10 @@ class BusServer:
             gc.collect()
             gc.freeze()
         self._t0 = time.monotonic()
-        self._threads = [threading.Thread(target=self._receive, args=(ch, bus), daemon=True,
-                                          name=f"emulator-rx-{ch}")
-                         for ch, bus in self.buses.items()]
+        one_thread = self.realtime and self._sockets() is not None
+        self._threads = [] if one_thread else [
+            threading.Thread(target=self._receive, args=(ch, bus), daemon=True, name=f"emulator-rx-{ch}")
+            for ch, bus in self.buses.items()]
         for t in self._threads:
             t.start()
         overruns, max_lag = 0, 0.0
@@ -682,7 +689,9 @@ class BusServer:
         try:
             if ready is not None:
                 ready()
-            if self.realtime:
+            if one_thread:
+                overruns, max_lag = self._events(duration_s)
+            elif self.realtime:
                 overruns, max_lag = self._clock(duration_s)
             else:
                 while not self.stop_event.wait(0.02):
@@ -705,6 +714,96 @@ class BusServer:
         return RunReport("realtime" if self.realtime else "lockstep", emu.t_s, wall,
                          emu.t_s / wall if wall > 0 else 0.0, overruns, max_lag, self.send_errors,
                          self.ignored, self.recv_errors, asdict(emu.bus_stats()), self.end_reason)
+
+    def _sockets(self) -> dict[int, tuple[str, can.BusABC]] | None:
+        """fd -> (channel, bus) when every bus has a socket to wait on, else None."""
+        fds = {}
+        for ch, bus in self.buses.items():
+            try:
+                fd = bus.fileno()
+            except (NotImplementedError, AttributeError, OSError, ValueError):
+                return None
+            if not isinstance(fd, int) or fd < 0:
+                return None
+            fds[fd] = (ch, bus)
+        return fds
+
+    def _events(self, duration_s: float | None) -> tuple[int, float]:
+        """Real time, one thread: frames, departures and periods from one wait (selectors)."""
+        emu = self.emulator
+        period = emu.period_s
+        overruns, max_lag = 0, 0.0
+        k = 0
+        sel = selectors.DefaultSelector()
+        resting: dict[int, float] = {}      # fd -> when to listen again (after a receive error)
+        for fd, chan_bus in self._sockets().items():
+            sel.register(fd, selectors.EVENT_READ, chan_bus)
+        fine_timer_slack()
+        now_fn, send = self._now, self._send
+        try:
+            while not self.stop_event.is_set():
+                now = now_fn()
+                target = (k + 1) * period
+                if now >= target:                       # the period is over: physics
+                    lag = now - target
+                    if lag > period:
+                        overruns += 1
+                    if lag > max_lag:
+                        max_lag = lag
+                    send(emu.due(now))                  # what left the wire before its end
+                    send(emu.advance())
+                    send(emu.due(now_fn()))
+                    k += 1
+                    if emu.finished:
+                        self.end_reason = f"exit fault at t = {emu.t_s:.3f} s"
+                        break
+                    if duration_s is not None and emu.t_s >= duration_s - 1e-9:
+                        self.end_reason = f"duration {duration_s:g} s"
+                        break
+                    continue
+                for fd, t_back in list(resting.items()):
+                    if now >= t_back:
+                        del resting[fd]
+                        sel.register(fd, selectors.EVENT_READ, self._sockets().get(fd))
+                nxt = emu.next_due_s()
+                wake = target if nxt is None or nxt >= target else nxt
+                if resting:
+                    wake = min(wake, min(resting.values()))
+                for key, _ in sel.select(max(0.0, wake - now)):
+                    channel, bus = key.data
+                    if not self._drain(channel, bus):   # the interface went down: rest it
+                        sel.unregister(key.fd)
+                        resting[key.fd] = now_fn() + 0.01
+                    if emu.finished:
+                        self.end_reason = f"exit fault at t = {emu.t_s:.3f} s"
+                        self.stop_event.set()
+                        break
+                if nxt is not None:
+                    send(emu.due(now_fn()))
+        finally:
+            sel.close()
+        return overruns, max_lag
+
+    def _drain(self, channel: str, bus: can.BusABC) -> bool:
+        """Every frame waiting on one bus, answered; False on a receive error (as a real driver
+        on a link gone down: it hears nothing, the link may come back)."""
+        emu = self.emulator
+        while True:
+            try:
+                msg = bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as e:
+                self.recv_errors += 1
+                self.last_recv_error = str(e)
+                return False
+            if msg is None:
+                return True
+            if msg.is_error_frame or msg.is_extended_id or getattr(msg, "is_fd", False):
+                self.ignored += 1
+                continue
+            if emu.finished:
+                return True
+            self._send(emu.handle(msg.arbitration_id, msg.data, channel=channel,
+                                  is_remote=msg.is_remote_frame, t_now_s=self._now()))
 
     def _clock(self, duration_s: float | None) -> tuple[int, float]:
         """Real time: advance one period per wall-clock period; catch up when late."""

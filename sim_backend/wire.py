@@ -70,6 +70,56 @@ def stuff_bit_count(bits: str) -> int:
     return count
 
 
+# Stuff bits a byte at a time: the transmitter's state is the last bit it sent (stuff bits
+# included) and how many equal bits end there (0: nothing sent yet); per state and byte, the
+# state after it and the stuff bits it inserts. 12 lookups a frame instead of a regex over its
+# bit string: frame_bits runs for every frame the emulator hears or sends.
+def _stuff_step(state: tuple[int, int], bit: int) -> tuple[tuple[int, int], int]:
+    last, n = state
+    if n and bit == last:
+        n += 1
+        if n == 5:                       # a stuff bit, the complement, opens the next run
+            return (1 - last, 1), 1
+        return (last, n), 0
+    return (bit, 1), 0
+
+
+_STATES = [(0, 0)] + [(b, n) for b in (0, 1) for n in range(1, 5)]
+_STATE_INDEX = {st: i for i, st in enumerate(_STATES)}
+
+
+def _stuff_table() -> list[list[tuple[int, int]]]:
+    table = []
+    for st in _STATES:
+        row = []
+        for byte in range(256):
+            state, count = st, 0
+            for k in range(7, -1, -1):
+                state, c = _stuff_step(state, (byte >> k) & 1)
+                count += c
+            row.append((_STATE_INDEX[state], count))
+        table.append(row)
+    return table
+
+
+_STUFF_TABLE = _stuff_table()
+
+
+def stuff_bits_of(value: int, width: int) -> int:
+    """stuff_bit_count of the ``width`` bits of ``value`` (most significant first)."""
+    state, count = (0, 0), 0
+    head = width % 8
+    for k in range(width - 1, width - 1 - head, -1):     # the bits before the whole bytes
+        state, c = _stuff_step(state, (value >> k) & 1)
+        count += c
+    i = _STATE_INDEX[state]
+    table = _STUFF_TABLE
+    for byte in (value & ((1 << (width - head)) - 1)).to_bytes((width - head) // 8, "big"):
+        i, c = table[i][byte]
+        count += c
+    return count
+
+
 def frame_fields(arbitration_id: int, data: bytes | bytearray = b"", *, extended: bool = False,
                  remote: bool = False, dlc: int | None = None) -> tuple[int, int]:
     """The frame from the start of frame through the data field: (the bits as an integer, how
@@ -104,8 +154,8 @@ def frame_bits(arbitration_id: int, data: bytes | bytearray = b"", *, extended: 
     """How many bits the frame occupies on the wire, stuff bits and intermission included."""
     value, width = frame_fields(arbitration_id, data, extended=extended, remote=remote, dlc=dlc)
     crc = crc15(value.to_bytes((width + 7) // 8, "big"))
-    stuffed = f"{value:0{width}b}{crc:015b}"       # the stuffed region: SOF through CRC
-    return len(stuffed) + stuff_bit_count(stuffed) + TAIL_BITS
+    # the stuffed region: SOF through CRC
+    return width + 15 + stuff_bits_of(value << 15 | crc, width + 15) + TAIL_BITS
 
 
 def wire_time_s(bits: int, bitrate: float) -> float:
