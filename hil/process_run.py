@@ -15,7 +15,7 @@ After the controller exits the emulator goes on for `settle_s`, so the truth log
 leg did after the last frame. `pinned`: emulator and controller each on a CPU of its own at
 SCHED_FIFO, as a control computer is set up (`pinning()`; `hil bench` does the same).
 
-Transports (hil.benchmark.closed_loop.transport, plus "local"):
+Transports (hil.benchmark.closed_loop.transport):
   udp-netns  python-can udp_multicast in a private network namespace with only loopback (root)
   vcan       SocketCAN vcan0 (a kernel with CAN; the test bench's user-mode Linux guest)
   local      drivers.localbus (UNIX datagram sockets: no root, no kernel CAN)
@@ -97,10 +97,6 @@ class RealtimeRun:
 
 @contextlib.contextmanager
 def _transport(kind: str, n_buses: int):
-    if kind == "local":
-        tag = f"hil-rt-{os.getpid()}-{time.monotonic_ns() % 10**9}"
-        yield [], "local", [f"{tag}-{i}" for i in range(n_buses)]
-        return
     from hil.benchmark.closed_loop import transport
 
     with transport(kind, n_buses) as t:

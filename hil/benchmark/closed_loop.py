@@ -3,6 +3,8 @@
 Transports, best first:
   vcan        SocketCAN vcan0..vcan3 (a kernel with CAN; inside user-mode Linux the guest has
               one CPU, so controller and emulator share it: a pessimistic figure)
+  local       drivers.localbus: UNIX datagram sockets between the processes (no root, no kernel
+              CAN; every frame one sendto per other node, as a vcan delivers it)
   udp-netns   python-can's udp_multicast bus inside a network namespace of our own that has
               nothing but loopback (multicast routed to lo): real separate processes on both
               CPUs, kernel sockets, no traffic can leave the machine. Needs root (ip netns).
@@ -50,7 +52,12 @@ def case_config(base: Path, rate_Hz: float, out_dir: Path, overrides: dict | Non
 @contextlib.contextmanager
 def transport(kind: str, n_buses: int):
     """Yields (command prefix, interface, [channel per bus]) and cleans up after."""
-    if kind == "udp-netns":
+    if kind == "local":
+        import time
+
+        tag = f"hil-{os.getpid()}-{time.monotonic_ns() % 10**9}"
+        yield [], "local", [f"{tag}-{i}" for i in range(n_buses)]
+    elif kind == "udp-netns":
         ns = f"hilbench{os.getpid()}"
         ip = shutil.which("ip")
         if ip is None or os.geteuid() != 0:
@@ -77,15 +84,53 @@ def transport(kind: str, n_buses: int):
             for ch in made:
                 subprocess.run(["ip", "link", "del", ch], check=False)
     else:
-        raise ValueError(f"unknown transport {kind!r} (vcan, udp-netns)")
+        raise ValueError(f"unknown transport {kind!r} (vcan, local, udp-netns)")
 
 
-def available_transport() -> str | None:
-    if Path("/sys/class/net/vcan0").exists():
-        return "vcan"
-    if os.geteuid() == 0 and shutil.which("ip"):
-        return "udp-netns"
-    return None
+def available_transport() -> str:
+    """vcan where the kernel has it, else the local bus (needs nothing)."""
+    return "vcan" if Path("/sys/class/net/vcan0").exists() else "local"
+
+
+def transport_round_trip(prefix: list[str], interface: str, chans: list[str], frames: int,
+                         rate_Hz: float, timeout_s: float, pin: tuple[list[str], list[str]],
+                         duration_s: float = 3.0) -> dict:
+    """The transport alone (hil.benchmark.echo): the same frames per bus per cycle, answered at
+    once by a process that does nothing else, pinned as the case's emulator and controller."""
+    cargs = [a for c in chans for a in ("-c", c)]
+    echo = subprocess.Popen(prefix + pin[0] + [sys.executable, "-m", "hil.benchmark.echo", "serve", "-i",
+                                               interface, *cargs],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        if '"ready"' not in echo.stdout.readline():
+            raise RuntimeError(f"echo did not start: {echo.stderr.read()[-500:]}")
+        r = subprocess.run(prefix + [sys.executable, "-m", "hil.benchmark.echo", "probe", "-i", interface, *cargs,
+                                     "--frames", str(frames), "--rate", str(rate_Hz), "--duration", str(duration_s),
+                                     "--timeout", str(timeout_s), *pin[1]],
+                           capture_output=True, text=True, timeout=duration_s * 3 + 60)
+        if r.returncode != 0:
+            raise RuntimeError(f"echo probe failed: {r.stderr.strip()[-500:]}")
+        return json.loads(r.stdout.strip().splitlines()[-1])
+    finally:
+        echo.terminate()
+        try:
+            echo.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            echo.kill()
+            echo.communicate()
+
+
+def pinning(realtime: bool) -> tuple[list[str], list[str]]:
+    """As a control computer is set up, where the OS grants it (2+ CPUs; SCHED_FIFO as root):
+    the emulator on CPU 0 (SCHED_FIFO 60), the controller on the last CPU (SCHED_FIFO 80).
+    (emulator command prefix, controller arguments)."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if not realtime or len(cpus) < 2 or not shutil.which("taskset"):
+        return [], []
+    emu = ["taskset", "-c", str(cpus[0])]
+    if os.geteuid() == 0 and shutil.which("chrt"):
+        emu += ["chrt", "-f", "60"]
+    return emu, ["--cpu", str(cpus[-1]), "--fifo"]
 
 
 def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode: str,
@@ -98,12 +143,14 @@ def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode:
     cfg_path = case_config(base_cfg, rate_Hz, workdir)
     cfg = load_config(cfg_path)
     buses = list(cfg.channels)
+    per_bus = max(sum(1 for j in cfg.joints if j.channel == b) for b in buses)
+    pin_emu, rt_ctl = pinning(realtime)
+    with transport(kind, len(buses)) as (prefix, interface, chans):
+        raw = transport_round_trip(prefix, interface, chans, per_bus, rate_Hz, cfg.control.reply_timeout_s,
+                                   (pin_emu, rt_ctl))
     with transport(kind, len(buses)) as (prefix, interface, chans):
         cmap = [f"{b}={c}" for b, c in zip(buses, chans)]
         cargs = [a for m in cmap for a in ("-c", m)]
-        ncpu = len(os.sched_getaffinity(0))
-        pin_emu = ["taskset", "-c", "0"] if realtime and ncpu >= 2 and shutil.which("taskset") else []
-        rt_ctl = ["--cpu", str(ncpu - 1), "--fifo"] if realtime and ncpu >= 2 else []
         emu_cmd = prefix + pin_emu + [sys.executable, "-m", "sim_backend", "-i", interface, *cargs, "--config",
                             str(cfg_path), "--json", "--duration", str(duration_s + 30)]
         emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -127,13 +174,12 @@ def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode:
     end = next((json.loads(l) for l in out.splitlines() if '"end"' in l), {})
     period_us = 1e6 / rate_Hz
     late = res.pop("late_list") or []
-    per_bus = max(sum(1 for j in cfg.joints if j.channel == b) for b in buses)
     dlc_reply = max(cfg.actuator(j).reply_dlc for j in cfg.joints)
     nominal = rate_Hz * per_bus * (BITS[8][0] + BITS[dlc_reply][0]) / BITRATE
     worst = rate_Hz * per_bus * (BITS[8][1] + BITS[dlc_reply][1]) / BITRATE
     return {
         "case": name, "transport": kind, "motors": len(cfg.joints), "buses": len(buses),
-        "pinned_fifo": bool(realtime and len(os.sched_getaffinity(0)) >= 2),
+        "pinned": bool(pin_emu), "fifo": bool(pin_emu) and os.geteuid() == 0,
         "target_hz": rate_Hz, "duration_s": duration_s,
         "ran_s": res["elapsed_s"],
         "rate_hz": res["cycles"] / res["elapsed_s"] if res["elapsed_s"] else 0.0,
@@ -144,6 +190,8 @@ def run_case(name: str, base_cfg: Path, rate_Hz: float, duration_s: float, mode:
         "cycles": res["cycles"],
         "host_compute_us": res["compute_us"]["p50"], "host_compute_p99_us": res["compute_us"]["p99"],
         "bus_exchange_us": res["bus_us"]["p50"], "bus_exchange_p99_us": res["bus_us"]["p99"],
+        "transport_rtt_us": raw["round_trip_us"]["p50"], "transport_rtt_p99_us": raw["round_trip_us"]["p99"],
+        "transport_lost": raw["lost"],
         "bus_load": nominal, "bus_load_worst": worst,
         "missing_replies": res["missing"], "late_replies": res["late"],
         "emulator_real_time_factor": end.get("real_time_factor"),

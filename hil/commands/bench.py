@@ -29,9 +29,10 @@ def register(sub, common) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="5 s per case instead of 60 s")
     p.add_argument("--duration", metavar="S", type=POSITIVE, default=None, help="seconds per case")
-    p.add_argument("--transport", choices=("auto", "vcan", "udp-netns"), default="auto",
-                   help="vcan: SocketCAN vcan0..3; udp-netns: python-can udp_multicast in a private "
-                        "network namespace with loopback only (needs root); auto: vcan if it exists")
+    p.add_argument("--transport", choices=("auto", "vcan", "local", "udp-netns"), default="auto",
+                   help="vcan: SocketCAN vcan0..3; local: drivers.localbus (UNIX sockets, needs nothing); "
+                        "udp-netns: python-can udp_multicast in a private network namespace with loopback "
+                        "only (needs root); auto: vcan if it exists, else local")
     p.add_argument("--rates", metavar="HZ", type=comma_list(POSITIVE), default=RATES,
                    help="comma-separated rates (default 500,1000,2000)")
     p.add_argument("--cases", metavar="N", type=comma_list(integer(1, len(CASES))), default=None,
@@ -73,9 +74,6 @@ def run(args) -> int:
     kind = None
     if not args.no_loop:
         kind = available_transport() if args.transport == "auto" else args.transport
-        if kind is None:
-            raise CommandError("no bus for the closed-loop cases: no vcan0, and udp-netns needs root "
-                               "(run as root, or --no-loop for the component figures)")
         with tempfile.TemporaryDirectory(prefix="hil-bench-") as d:
             for name, cfg_path, mode in cases:
                 for rate in rates:
@@ -91,15 +89,18 @@ def run(args) -> int:
     if loops:
         print(f"Closed loop over {kind}, emulator in another process (real time), {duration:g} s per case\n")
         print("| case | target Hz | achieved Hz | jitter p50 / p99 / max (us) | overruns (>2 periods) | "
-              "host compute p50 / p99 (us) | bus exchange p50 (us) | bus load (of 1 Mbit/s) | missing replies | emulator RTF | ran |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|")
+              "host compute p50 / p99 (us) | bus exchange p50 / p99 (us) | transport alone p50 / p99 (us) | "
+              "bus load (of 1 Mbit/s) | missing replies | emulator RTF | ran |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in loops:
             if "rate_hz" not in r:
-                print(f"| {r['case']} | {r['target_hz']:g} | failed: {r.get('error')} ||||||||")
+                print(f"| {r['case']} | {r['target_hz']:g} | failed: {r.get('error')} |||||||||")
                 continue
             print(f"| {r['case']} | {r['target_hz']:g} | {_fmt(r['rate_hz'])} | {_fmt(r['jitter_p50_us'])} / "
                   f"{_fmt(r['jitter_p99_us'])} / {_fmt(r['jitter_max_us'], 0)} | {r['overruns']} | "
-                  f"{_fmt(r['host_compute_us'])} / {_fmt(r['host_compute_p99_us'])} | {_fmt(r['bus_exchange_us'])} | "
+                  f"{_fmt(r['host_compute_us'])} / {_fmt(r['host_compute_p99_us'])} | "
+                  f"{_fmt(r['bus_exchange_us'])} / {_fmt(r['bus_exchange_p99_us'])} | "
+                  f"{_fmt(r['transport_rtt_us'])} / {_fmt(r['transport_rtt_p99_us'])} | "
                   f"{r['bus_load'] * 100:.0f} % ({r['bus_load_worst'] * 100:.0f} % stuffed) | {r['missing_replies']} | "
                   f"{_fmt(r['emulator_real_time_factor'], 3)} | {_ran(r, duration)} |")
         print()
