@@ -734,7 +734,7 @@ class BusServer:
         period = emu.period_s
         overruns, max_lag = 0, 0.0
         k = 0
-        sel = selectors.DefaultSelector()
+        sel = selectors.SelectSelector()   # select(): microseconds; epoll and poll wait whole ms
         resting: dict[int, float] = {}      # fd -> when to listen again (after a receive error)
         for fd, chan_bus in self._sockets().items():
             sel.register(fd, selectors.EVENT_READ, chan_bus)

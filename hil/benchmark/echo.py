@@ -24,7 +24,7 @@ def serve(interface: str, channels: list[str]) -> int:
     import can
 
     buses = [can.Bus(interface=interface, channel=ch, receive_own_messages=False) for ch in channels]
-    sel = selectors.DefaultSelector()
+    sel = selectors.SelectSelector()
     for b in buses:
         sel.register(b.fileno(), selectors.EVENT_READ, b)
     print(json.dumps({"ready": True}), flush=True)
