@@ -137,6 +137,7 @@ from drivers.errors import (BusFault, DriverError, MotorErrorFault, SafetyFault,
 from drivers.motor import JointCommand, JointMap, JointState, MotorSpec
 from drivers.protocols import get_protocol
 from drivers.protocols.base import Frame, MotorReading
+from drivers.rawio import FrameIO, frame_io, to_message
 from drivers.safety import SafetyConfig, clamp_command, shutdown_signals, signals_deferred
 
 log = logging.getLogger(__name__)
@@ -273,11 +274,12 @@ class _Motor:
 
 
 class _Bus:
-    __slots__ = ("channel", "bus", "motors", "routes", "stats", "error", "bus_off", "rx_dead")
+    __slots__ = ("channel", "bus", "io", "motors", "routes", "stats", "error", "bus_off", "rx_dead")
 
     def __init__(self, channel: str) -> None:
         self.channel = channel
         self.bus: can.BusABC | None = None
+        self.io: FrameIO | None = None     # the control cycle's send / recv (drivers.rawio)
         self.motors: list[_Motor] = []
         self.routes: dict[int, Any] = {}
         self.stats = BusStats(channel)
@@ -328,11 +330,7 @@ class _Budget:
         self.slices -= 1
 
 
-def _to_message(f: Frame) -> can.Message:
-    if f.is_remote:
-        return can.Message(arbitration_id=f.arbitration_id, is_extended_id=False,
-                           is_remote_frame=True, dlc=f.dlc or 0)
-    return can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+_to_message = to_message     # drivers.rawio: the one Frame -> can.Message
 
 
 _open_buses: "weakref.WeakSet[MotorBus]" = weakref.WeakSet()
@@ -404,6 +402,7 @@ class MotorBus:
                     raise BusFault(f"cannot open {interface} bus: {e}", b.channel) from e
                 if use_filters:
                     b.bus.set_filters(self._filters(b))
+                b.io = frame_io(b.bus)
                 if interface == "socketcan" and not bus_kwargs.get("ignore_rx_error_frames"):
                     self._check_error_frames_enabled(b)
         except BaseException:
@@ -587,11 +586,11 @@ class MotorBus:
                 m.awaiting = True
         send_timeout = self.safety.send_timeout_s
         for b in buses:
-            send = b.bus.send
+            send = b.io.send
             try:
                 for m in b.motors:
                     for f in m.out:
-                        send(_to_message(f), send_timeout)
+                        send(f, send_timeout)
             except (can.CanError, OSError) as e:
                 b.stats.send_errors += 1
                 b.stats.last_error = f"send failed: {e}"
@@ -609,7 +608,7 @@ class MotorBus:
             for m in b.motors:
                 if m.awaiting:
                     waiting += 1
-            recv = b.bus.recv
+            recv = b.io.recv
             while waiting > 0:
                 remaining = deadline - _monotonic()
                 try:
@@ -627,7 +626,7 @@ class MotorBus:
         return self._finish(required, check)
 
     def _drain(self, b: _Bus) -> None:
-        recv = b.bus.recv
+        recv = b.io.recv
         while True:
             try:
                 msg = recv(0.0)

@@ -101,14 +101,40 @@ class LocalBus(can.BusABC):
     # --- python-can's hooks ---------------------------------------------------------------
 
     def _recv_internal(self, timeout: float | None):
+        raw = self._recv(timeout)
+        return (None if raw is None else unpack(raw, self.channel)), False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._send(pack(msg))
+
+    # --- raw frames, no can.Message (drivers.rawio: MotorBus's control cycle) ---------------
+
+    def recv_raw(self, timeout: float | None) -> tuple[int, bytes] | None:
+        """(can_id with the EFF / RTR / ERR flags, data) of the next frame, or None."""
+        raw = self._recv(timeout)
+        if raw is None:
+            return None
+        can_id, length, _ = _HEAD.unpack_from(raw)
+        return can_id, raw[_HEAD.size:_HEAD.size + length]
+
+    def send_raw(self, can_id: int, length: int, data: bytes) -> None:
+        """One classical frame: can_id with its flags, the length (a remote frame's DLC)."""
+        self._send(_HEAD.pack(can_id, length, 0) + data)
+
+    def _recv(self, timeout: float | None) -> bytes | None:
         try:
             raw, sender = self._sock.recvfrom(128)
         except BlockingIOError:
             if timeout is not None and timeout <= 0:
-                return None, False
+                return None
             if not select.select([self._sock], [], [], timeout)[0]:
-                return None, False
-            raw, sender = self._sock.recvfrom(128)
+                return None
+            try:
+                raw, sender = self._sock.recvfrom(128)
+            except BlockingIOError:
+                return None
+            except OSError as e:
+                raise can.CanOperationError(f"local bus {self.channel}: receive failed: {e.strerror}") from e
         except OSError as e:
             raise can.CanOperationError(f"local bus {self.channel}: receive failed: {e.strerror}") from e
         if sender and sender not in self._known:
@@ -116,10 +142,9 @@ class LocalBus(can.BusABC):
             # its first one), not only after the next rescan
             self._peers.append(sender)
             self._known.add(sender)
-        return unpack(raw, self.channel), False
+        return raw
 
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        raw = pack(msg)
+    def _send(self, raw: bytes) -> None:
         now = time.monotonic()
         if now - self._scanned > PEER_RESCAN_S:
             self._scan(now)

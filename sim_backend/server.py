@@ -54,6 +54,8 @@ import can
 
 from drivers.motor import JointCommand, JointMap, JointState
 from drivers.protocols import mit
+from drivers.protocols.base import Frame
+from drivers.rawio import FrameIO, frame_io
 from hil.config import Config
 from sim_backend.faults import Fault, Faults
 from sim_backend.motor import Device, make_device
@@ -571,6 +573,7 @@ class BusServer:
         self.bus_factory = bus_factory or can.Bus
         self.bus_kwargs = bus_kwargs
         self.buses: dict[str, can.BusABC] = {}
+        self._ios: dict[str, FrameIO] = {}   # per channel: frames without can.Message (drivers.rawio)
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.send_errors = 0
@@ -590,6 +593,7 @@ class BusServer:
                 kw["bitrate"] = self.bitrate
             try:
                 self.buses[ch] = self.bus_factory(**kw)
+                self._ios[ch] = frame_io(self.buses[ch])
             except (can.CanError, OSError, ValueError, ImportError) as e:
                 self.close()
                 from drivers.errors import BusFault
@@ -605,18 +609,19 @@ class BusServer:
             except Exception:
                 pass
         self.buses.clear()
+        self._ios.clear()
 
     def _now(self) -> float:
         return time.monotonic() - self._t0
 
     def _send(self, frames: Sequence[Out]) -> None:
+        ios = self._ios
         for f in frames:
-            bus = self.buses.get(f.channel)
-            if bus is None:
+            io = ios.get(f.channel)
+            if io is None:
                 continue
             try:
-                bus.send(can.Message(arbitration_id=f.arbitration_id, data=f.data,
-                                     is_extended_id=False))
+                io.send(Frame(f.arbitration_id, f.data), None)
             except (can.CanError, OSError):
                 self.send_errors += 1   # a reply lost on the wire, as a real driver's would be
 
@@ -788,9 +793,10 @@ class BusServer:
         """Every frame waiting on one bus, answered; False on a receive error (as a real driver
         on a link gone down: it hears nothing, the link may come back)."""
         emu = self.emulator
+        recv = self._ios[channel].recv
         while True:
             try:
-                msg = bus.recv(timeout=0.0)
+                msg = recv(0.0)
             except (can.CanError, OSError) as e:
                 self.recv_errors += 1
                 self.last_recv_error = str(e)

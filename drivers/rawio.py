@@ -1,0 +1,138 @@
+"""The control cycle's frames without python-can's Message objects, where the bus allows it.
+
+python-can stays the interface to every bus (opening, filters, error frames, the safe stop's
+sends); only MotorBus's per-cycle send and receive go through here. For a SocketCAN bus they
+read and write ``struct can_frame`` on the bus's own socket (filters and options as python-can
+set them), for the ``local`` bus its raw frame calls; any other bus gets python-can's
+send/recv. Building and reading a ``can.Message`` costs about 3 us a frame each way (measured:
+drivers.bus at 12 motors, 1 kHz): 70 us of a 1 ms cycle at 12 motors.
+
+``FrameIO.recv`` returns anything with ``arbitration_id, data, is_error_frame,
+is_extended_id, is_remote_frame`` (a ``RawFrame``, or a ``can.Message``).
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+import struct
+from typing import NamedTuple
+
+import can
+
+from drivers.protocols.base import Frame
+
+CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
+CAN_EFF_MASK = 0x1FFFFFFF
+_CAN_FRAME = struct.Struct("=IB3x8s")          # linux/can.h struct can_frame (16 bytes)
+_HEAD = struct.Struct("=IB")
+
+
+class RawFrame(NamedTuple):
+    arbitration_id: int
+    data: bytes
+    is_error_frame: bool
+    is_extended_id: bool
+    is_remote_frame: bool
+
+
+def to_message(f: Frame) -> can.Message:
+    if f.is_remote:
+        return can.Message(arbitration_id=f.arbitration_id, is_extended_id=False,
+                           is_remote_frame=True, dlc=f.dlc or 0)
+    return can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+
+
+def _from_can_id(can_id: int, data: bytes) -> RawFrame:
+    return RawFrame(can_id & CAN_EFF_MASK, data, bool(can_id & CAN_ERR_FLAG), bool(can_id & CAN_EFF_FLAG),
+                    bool(can_id & CAN_RTR_FLAG))
+
+
+class FrameIO:
+    """python-can's own send and recv (any interface)."""
+
+    kind = "python-can"
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+
+    def send(self, f: Frame, timeout: float | None) -> None:
+        self.bus.send(to_message(f), timeout)
+
+    def recv(self, timeout: float):
+        return self.bus.recv(timeout)
+
+
+class SocketcanIO(FrameIO):
+    """``struct can_frame`` on a python-can SocketcanBus's socket."""
+
+    kind = "socketcan-raw"
+
+    def __init__(self, bus: can.BusABC) -> None:
+        super().__init__(bus)
+        self.sock: socket.socket = bus.socket
+
+    def send(self, f: Frame, timeout: float | None) -> None:
+        if f.is_remote:
+            raw = _CAN_FRAME.pack(f.arbitration_id | CAN_RTR_FLAG, f.dlc or 0, b"")
+        else:
+            raw = _CAN_FRAME.pack(f.arbitration_id, len(f.data), f.data)
+        try:
+            self.sock.send(raw, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            super().send(f, timeout)               # the queue is full: python-can waits for it
+        except OSError as e:
+            if e.errno == errno.ENOBUFS:
+                super().send(f, timeout)
+            else:
+                raise can.CanOperationError(f"Failed to transmit: {e.strerror}", e.errno) from e
+
+    def recv(self, timeout: float):
+        sock = self.sock
+        try:
+            raw = sock.recv(72, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            if timeout <= 0.0 or not select.select([sock], [], [], timeout)[0]:
+                return None
+            try:
+                raw = sock.recv(72, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return None
+            except OSError as e:
+                raise can.CanOperationError(f"Failed to receive: {e.strerror}", e.errno) from e
+        except OSError as e:
+            raise can.CanOperationError(f"Failed to receive: {e.strerror}", e.errno) from e
+        can_id, length = _HEAD.unpack_from(raw)
+        return _from_can_id(can_id, raw[8:8 + length])
+
+
+class LocalIO(FrameIO):
+    """drivers.localbus's raw frame calls."""
+
+    kind = "local-raw"
+
+    def send(self, f: Frame, timeout: float | None) -> None:
+        if f.is_remote:
+            self.bus.send_raw(f.arbitration_id | CAN_RTR_FLAG, f.dlc or 0, b"")
+        else:
+            self.bus.send_raw(f.arbitration_id, len(f.data), f.data)
+
+    def recv(self, timeout: float):
+        r = self.bus.recv_raw(timeout)
+        return None if r is None else _from_can_id(r[0], r[1])
+
+
+def frame_io(bus: can.BusABC) -> FrameIO:
+    """The fastest FrameIO this bus allows."""
+    from drivers.localbus import LocalBus
+
+    try:
+        from can.interfaces.socketcan import SocketcanBus
+    except ImportError:  # pragma: no cover - python-can always ships it
+        SocketcanBus = ()
+    if isinstance(bus, SocketcanBus) and isinstance(getattr(bus, "socket", None), socket.socket):
+        return SocketcanIO(bus)
+    if isinstance(bus, LocalBus):
+        return LocalIO(bus)
+    return FrameIO(bus)
