@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hil.config import load_config
+from hil.config import DEFAULT_CONFIG, load_config
 from hil.hop_plan import HopParams, plan_hop
 from hil.model import ReachError, load_model
 
@@ -62,3 +62,23 @@ def test_planned_takeoff_torques_match_the_paper(leg):
 def test_gravity_torques_of_a_hanging_leg_are_zero_when_straight(leg):
     assert leg.gravity_torques(np.array([0.0, 0.0])) == pytest.approx([0.0, 0.0], abs=1e-9)
     assert abs(leg.gravity_torques(np.array([0.5, 0.0]))[0]) > 1.0
+
+
+def test_gravity_closed_form_is_pinocchios():
+    """g(q) in closed form (hil.model.gravity_closed_form) against Pinocchio's generalized
+    gravity: the controller's leg and the emulator's own (other masses and centres of mass)."""
+    from sim_backend.plant_model import plant_urdf
+
+    cfg = load_config()
+    rng = np.random.default_rng(3)
+    for leg in (load_model(cfg), load_model(cfg, plant_urdf(cfg))):
+        assert leg._g_coeffs is not None
+        for q in rng.uniform(-3.0, 3.0, (50, 2)):
+            np.testing.assert_allclose(leg.gravity_torques(q), leg.gravity_torques_pin(q), rtol=1e-12, atol=1e-10)
+
+
+def test_gravity_of_a_one_joint_stand_comes_from_pinocchio():
+    leg = load_model(load_config(DEFAULT_CONFIG.parent / "stand_ak80-9.toml"))
+    assert leg._g_coeffs is None           # not a 2-link chain: no closed form
+    q = np.array([0.4])
+    np.testing.assert_array_equal(leg.gravity_torques(q), leg.gravity_torques_pin(q))

@@ -303,3 +303,15 @@ def test_real_time_replies_spread_out_on_the_wire(leg_cfg, channel):
     assert stats["bus_load"][channel] > 0
     print(f"reply spread p50 {statistics.median(spreads) / US:.0f} us (wire time of a reply "
           f"{w2 / US:.0f} us); {emu.report.line()}")
+
+
+def test_stuff_bits_from_the_byte_table_equal_the_run_count():
+    """frame_bits counts stuff bits a byte at a time (stuff_bits_of): the same as run by run."""
+    from sim_backend.wire import stuff_bits_of
+
+    rng = random.Random(3)
+    for _ in range(3000):
+        width = rng.randrange(1, 140)
+        p = rng.random()
+        bits = "".join("1" if rng.random() < p else "0" for _ in range(width))
+        assert stuff_bits_of(int(bits, 2), width) == stuff_bit_count(bits), bits
