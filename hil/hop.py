@@ -242,9 +242,9 @@ class HopController:
         """(q_d, qdot_d) of a leg reference: inverse kinematics, and J(q_d)^-1 V_d, scaled down
         (direction kept) to what the joints can do: a reference the safety layer would refuse
         is the controller's error, not the leg's."""
-        q_d = self.model.inverse_kinematics(ref.P_d)
-        qdot_d = solve2(self.model.foot_jacobian(q_d), ref.V_d)
-        return q_d, qdot_d / self._speed_excess(qdot_d)
+        q_d, qdot_d = self.model.joint_reference(ref.P_d, ref.V_d)
+        excess = self._speed_excess(qdot_d)
+        return q_d, (qdot_d / excess if excess > 1.0 else qdot_d)
 
     def saturate(self, cmd: LegCommand) -> LegCommand:
         """The feed-forward cut to the joints' torque limits, counted: a request beyond what the

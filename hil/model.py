@@ -135,6 +135,19 @@ class LegModel:
         """q for a foot position P (knee bent forward, q_knee > 0). ReachError out of reach."""
         return inverse_kinematics(self.l1_m, self.l2_m, P[0], P[1])
 
+    def joint_reference(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, qdot) of a foot position and velocity: q = IK(P), qdot = J(q)^-1 V, in plain floats
+        (the control loop's call: a third of inverse_kinematics + foot_jacobian + solve2)."""
+        l1, l2 = self.l1_m, self.l2_m
+        q1, q2 = inverse_kinematics(l1, l2, float(P[0]), float(P[1])).tolist()
+        s1, c1, s12, c12 = math.sin(q1), math.cos(q1), math.sin(q1 + q2), math.cos(q1 + q2)
+        a, b, c, d = -l1 * c1 - l2 * c12, -l2 * c12, l1 * s1 + l2 * s12, l2 * s12   # J (foot_jacobian)
+        det = a * d - b * c
+        if det == 0.0:
+            raise np.linalg.LinAlgError("singular 2x2 matrix (the leg is straight: J has no inverse)")
+        vx, vz = float(V[0]), float(V[1])
+        return np.array([q1, q2]), np.array([(d * vx - b * vz) / det, (a * vz - c * vx) / det])
+
     # --- stance inverse dynamics (the planner's torque check) ------------------------------
 
     def stance_torques(self, h: np.ndarray, hdot: np.ndarray, hddot: np.ndarray) -> np.ndarray:

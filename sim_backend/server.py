@@ -574,6 +574,7 @@ class BusServer:
         self.bus_kwargs = bus_kwargs
         self.buses: dict[str, can.BusABC] = {}
         self._ios: dict[str, FrameIO] = {}   # per channel: frames without can.Message (drivers.rawio)
+        self._lag = (0, 0.0)
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.send_errors = 0
@@ -689,15 +690,15 @@ class BusServer:
             for ch, bus in self.buses.items()]
         for t in self._threads:
             t.start()
-        overruns, max_lag = 0, 0.0
+        self._lag = (0, 0.0)    # (periods started more than one late, the longest lag)
         wall0 = time.monotonic()
         try:
             if ready is not None:
                 ready()
             if one_thread:
-                overruns, max_lag = self._events(duration_s)
+                self._events(duration_s)
             elif self.realtime:
-                overruns, max_lag = self._clock(duration_s)
+                self._clock(duration_s)
             else:
                 while not self.stop_event.wait(0.02):
                     if duration_s is not None and emu.t_s >= duration_s - 1e-9:
@@ -716,6 +717,7 @@ class BusServer:
             raise self.error
         if not self.end_reason:
             self.end_reason = "stopped"
+        overruns, max_lag = self._lag   # (SIGTERM ends the clock loop by an exception)
         return RunReport("realtime" if self.realtime else "lockstep", emu.t_s, wall,
                          emu.t_s / wall if wall > 0 else 0.0, overruns, max_lag, self.send_errors,
                          self.ignored, self.recv_errors, asdict(emu.bus_stats()), self.end_reason)
@@ -755,6 +757,7 @@ class BusServer:
                         overruns += 1
                     if lag > max_lag:
                         max_lag = lag
+                    self._lag = (overruns, max_lag)     # kept for the report however it ends
                     send(emu.due(now))                  # what left the wire before its end
                     send(emu.advance())
                     send(emu.due(now_fn()))
@@ -836,6 +839,7 @@ class BusServer:
                 overruns += 1
             if lag > max_lag:
                 max_lag = lag
+            self._lag = (overruns, max_lag)     # kept for the report however it ends
             with lock:
                 self._send(emu.due(self._now()))   # what left the wire before this period's end
                 self._send(emu.advance())

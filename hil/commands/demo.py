@@ -151,6 +151,9 @@ def run(args) -> int:
     if report is not None:
         summary["emulator"] = {"emulated_s": report.emulated_s, "wall_s": report.wall_s,
                                "real_time_factor": report.real_time_factor,
+                               # periods it started more than one late, and its longest lag: a
+                               # process without CPU for that long answers nothing meanwhile
+                               "overruns": report.overruns, "max_lag_s": report.max_lag_s,
                                "stats": report.stats}   # frame counts, bus load, reply latency
     figures = plot_run(log, out, names, truth) if ran else []
     landing = None
@@ -168,6 +171,12 @@ def run(args) -> int:
         print(markdown(ev, summary["tau_hat_error"], names, args, landing))
     else:
         print_summary(result.summary, False)
+        if report is not None and not lockstep:
+            # a controller that hears nothing for 10 cycles while the emulator's own loop lagged
+            # as long: the emulated drives had no CPU (a loaded machine), not a lost link
+            print(f"emulator          {report.overruns} periods started late, longest lag "
+                  f"{report.max_lag_s * 1e3:.1f} ms; replies sent after their wire time by at most "
+                  f"{(report.stats.get('send_late_max_s') or 0.0) * 1e3:.1f} ms")
         if ev is not None:
             print_truth(ev, summary["tau_hat_error"], names)
         print(f"files in {out}/: telemetry.csv, truth.csv, summary.json" + "".join(f", {Path(f).name}" for f in figures))

@@ -82,3 +82,15 @@ def test_gravity_of_a_one_joint_stand_comes_from_pinocchio():
     assert leg._g_coeffs is None           # not a 2-link chain: no closed form
     q = np.array([0.4])
     np.testing.assert_array_equal(leg.gravity_torques(q), leg.gravity_torques_pin(q))
+
+
+def test_joint_reference_is_ik_and_the_inverse_jacobian(leg):
+    from hil.control import solve2
+
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        P = np.array([rng.uniform(-0.2, 0.2), -rng.uniform(0.35, 0.75)])
+        V = rng.uniform(-2.0, 2.0, 2)
+        q, qdot = leg.joint_reference(P, V)
+        np.testing.assert_allclose(q, leg.inverse_kinematics(P), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(qdot, solve2(leg.foot_jacobian(q), V), rtol=1e-12, atol=1e-12)
