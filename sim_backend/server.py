@@ -735,11 +735,10 @@ class BusServer:
             fds[fd] = (ch, bus)
         return fds
 
-    def _events(self, duration_s: float | None) -> tuple[int, float]:
+    def _events(self, duration_s: float | None) -> None:
         """Real time, one thread: frames, departures and periods from one wait (selectors)."""
         emu = self.emulator
         period = emu.period_s
-        overruns, max_lag = 0, 0.0
         k = 0
         sel = selectors.SelectSelector()   # select(): microseconds; epoll and poll wait whole ms
         resting: dict[int, float] = {}      # fd -> when to listen again (after a receive error)
@@ -752,21 +751,8 @@ class BusServer:
                 now = now_fn()
                 target = (k + 1) * period
                 if now >= target:                       # the period is over: physics
-                    lag = now - target
-                    if lag > period:
-                        overruns += 1
-                    if lag > max_lag:
-                        max_lag = lag
-                    self._lag = (overruns, max_lag)     # kept for the report however it ends
-                    send(emu.due(now))                  # what left the wire before its end
-                    send(emu.advance())
-                    send(emu.due(now_fn()))
                     k += 1
-                    if emu.finished:
-                        self.end_reason = f"exit fault at t = {emu.t_s:.3f} s"
-                        break
-                    if duration_s is not None and emu.t_s >= duration_s - 1e-9:
-                        self.end_reason = f"duration {duration_s:g} s"
+                    if self._period(now, target, duration_s):
                         break
                     continue
                 for fd, t_back in list(resting.items()):
@@ -790,7 +776,6 @@ class BusServer:
                     send(emu.due(now_fn()))
         finally:
             sel.close()
-        return overruns, max_lag
 
     def _drain(self, channel: str, bus: can.BusABC) -> bool:
         """Every frame waiting on one bus, answered; False on a receive error (as a real driver
@@ -814,11 +799,10 @@ class BusServer:
             self._send(emu.handle(msg.arbitration_id, msg.data, channel=channel,
                                   is_remote=msg.is_remote_frame, t_now_s=self._now()))
 
-    def _clock(self, duration_s: float | None) -> tuple[int, float]:
+    def _clock(self, duration_s: float | None) -> None:
         """Real time: advance one period per wall-clock period; catch up when late."""
         emu, lock = self.emulator, self.lock
         period = emu.period_s
-        overruns, max_lag = 0, 0.0
         k = 0
         fine_timer_slack()
         while not self.stop_event.is_set():
@@ -834,24 +818,29 @@ class BusServer:
                     with lock:
                         self._send(emu.due(self._now()))
                 continue
-            lag = now - target
-            if lag > period:
-                overruns += 1
-            if lag > max_lag:
-                max_lag = lag
-            self._lag = (overruns, max_lag)     # kept for the report however it ends
-            with lock:
-                self._send(emu.due(self._now()))   # what left the wire before this period's end
-                self._send(emu.advance())
-                self._send(emu.due(self._now()))
             k += 1
-            if emu.finished:
-                self.end_reason = f"exit fault at t = {emu.t_s:.3f} s"
-                break
-            if duration_s is not None and emu.t_s >= duration_s - 1e-9:
-                self.end_reason = f"duration {duration_s:g} s"
-                break
-        return overruns, max_lag
+            with lock:
+                if self._period(now, target, duration_s):
+                    break
+
+    def _period(self, now: float, target: float, duration_s: float | None) -> bool:
+        """Real time: the physics of the period that ended at ``target`` (now ``now``): its lag
+        kept for the report (however the run ends), the frames the wire delivered before its
+        end, the period's own. True when the run is over (an exit fault, the duration)."""
+        emu = self.emulator
+        overruns, max_lag = self._lag
+        lag = now - target
+        self._lag = (overruns + (lag > emu.period_s), max(max_lag, lag))
+        self._send(emu.due(now))
+        self._send(emu.advance())
+        self._send(emu.due(self._now()))
+        if emu.finished:
+            self.end_reason = f"exit fault at t = {emu.t_s:.3f} s"
+            return True
+        if duration_s is not None and emu.t_s >= duration_s - 1e-9:
+            self.end_reason = f"duration {duration_s:g} s"
+            return True
+        return False
 
     def stop(self) -> None:
         self.stop_event.set()
