@@ -411,13 +411,18 @@ class BusTrace:
         return self.cycle_of(before[-1]) if before else None
 
     def lost_replies(self) -> int:
-        """Loop commands that got no reply from their motor before its next frame."""
-        lost = 0
+        """Loop commands that never got a reply, per motor: its commands in the loop's rounds less
+        the replies it sent in them. An MIT reply carries no sequence number: one that comes after
+        the motor's next command (hil.run reads replies at the next tick, and sends that tick's
+        command right after) is late, not lost, here as in the controller's count."""
+        sent: dict[str, int] = {}
+        got: dict[str, int] = {}
         for r in self.loop_rounds():
             for j in r.sent:
-                n_sent = sum(1 for k in r.kinds(j) if k == "command")
-                lost += max(0, n_sent - len(r.replies.get(j, [])))
-        return lost
+                sent[j] = sent.get(j, 0) + sum(1 for k in r.kinds(j) if k == "command")
+            for j, reps in r.replies.items():
+                got[j] = got.get(j, 0) + len(reps)
+        return sum(max(0, n - got.get(j, 0)) for j, n in sent.items())
 
     def commands(self) -> int:
         return sum(1 for r in self.loop_rounds() for j in r.sent for k in r.kinds(j) if k == "command")
