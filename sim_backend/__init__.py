@@ -9,8 +9,9 @@ Modules::
     overrides    --plant KEY=VALUE, --mirror, --randomize SEED: one Config to another
     wire     CAN frame bits (stuffing, CRC) and the per-channel Wire: wire time, arbitration
     motor    MitDevice / ODriveDevice: firmware + motor model per joint (motor side)
-    kernel   kernel.cpp, built on first use: the physics-rate loop (motor models, stops,
-             ground, pinocchio::aba, semi-implicit Euler) on numpy buffers, via ctypes
+    kernel   kernel.cpp, built by pip install into the module _kernel (nanobind; CMakeLists.txt):
+             the physics-rate loop (motor models, stops, ground, pinocchio::aba, semi-implicit
+             Euler) on numpy buffers
     server   Emulator (frames in -> frames out; advance() = one control period),
              BusServer (python-can buses), EmulatorThread (in-process, for controller tests),
              SimBus (python-can BusABC for MotorBus(bus_factory=...)), Offline (no bus:

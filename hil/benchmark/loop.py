@@ -26,6 +26,7 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
     from drivers.safety import SafetyConfig
     from hil.estimation import driver_law_torque, kalman_from_config, measured
     from hil.loop import Clock, gc_paused, percentiles
+    from hil.run import read_pose
 
     period = 1.0 / cfg.control.rate_Hz
     n = len(cfg.joints)
@@ -38,6 +39,7 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
     with MotorBus(cfg.motor_specs(channel_map), interface=interface,
                   safety=SafetyConfig(watchdog_cycles=cfg.control.watchdog_cycles),
                   reply_timeout_s=cfg.control.reply_timeout_s) as bus:
+        read_pose(bus)             # as hil.run: every motor heard (50 ms windows) before enabling
         states = bus.enable()
         q0 = np.array([s.q_rad for s in states])
         zeros = np.zeros(n)
