@@ -386,6 +386,8 @@ class MotorBus:
         self._stop_report: StopReport | None = None
         self.last_states: list[JointState] = []
         self._deadline: float | None = None   # an exchange sent, not collected: until when
+        self._rounds_out = 0    # exchanges whose first frame went out ...
+        self._rounds_in = 0     # ... and those collected since
         factory = bus_factory if bus_factory is not None else can.Bus
         use_filters = (interface == "socketcan") if kernel_filters == "auto" \
             else bool(kernel_filters)
@@ -487,6 +489,11 @@ class MotorBus:
         return {b.channel: b.stats for b in self._buses}
 
     @property
+    def in_flight(self) -> bool:
+        """Frames of a send() are (or may be) on the bus and not collected yet."""
+        return self._rounds_out > self._rounds_in
+
+    @property
     def closed(self) -> bool:
         return self._closed
 
@@ -585,6 +592,7 @@ class MotorBus:
                 m.adapter.begin_exchange()
                 m.awaiting = True
         send_timeout = self.safety.send_timeout_s
+        self._rounds_out += 1                 # from here frames may be on the bus
         for b in buses:
             send = b.io.send
             try:
@@ -603,6 +611,7 @@ class MotorBus:
 
     def _collect_phase(self, required: bool, check: bool) -> list[JointState]:
         deadline, self._deadline = self._deadline, None
+        self._rounds_in = self._rounds_out
         for b in self._buses:
             waiting = 0
             for m in b.motors:

@@ -231,15 +231,18 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     t = 0.0
     phase = "init"
     bus = None
-    in_flight = False      # a tick's commands sent, the next tick not begun
+    sent_in: int | None = None     # the tick that last sent commands
 
     def record_fault(e: BaseException) -> None:
         """The fault's event row, flushed before the safe stop starts."""
         nonlocal error, fault_cycle, recorded
         error = e
-        # the cycle in which it was detected (-1: before the loop); between a tick's send and the
-        # next tick's start (asleep: a signal), the next one's: its commands are on the bus
-        fault_cycle = clock.k if in_flight else clock.k - 1
+        # the cycle in which it was detected (-1: before the loop); once a tick's first command
+        # frame has gone out (a signal inside the send, or while asleep), the next tick's: its
+        # commands are on the bus
+        fault_cycle = clock.k - 1
+        if bus is not None and bus.in_flight and sent_in is not None:
+            fault_cycle = max(fault_cycle, sent_in + 1)
         if tel is not None and not recorded:
             tel.event(t, fault_cycle, phase, f"fault: {fault_text(e)}")
             recorded = True
@@ -266,7 +269,6 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 with gc_paused():
                     while not seq.done:
                         t = clock.wait()
-                        in_flight = False
                         if clock.stats.consecutive_overruns >= max_overruns:
                             raise HopFault(f"{clock.stats.consecutive_overruns} cycles in a row started more "
                                            f"than one period late: the loop cannot keep {cfg.control.rate_Hz:g} Hz")
@@ -297,8 +299,8 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                         compute_us = clock.done()
                         final = seq.done or (max_cycles is not None and clock.stats.cycles >= max_cycles)
                         if not final:              # the final tick's command is not sent: the stop follows
+                            sent_in = clock.k - 1
                             bus.send(cmds, timeout)    # now, not at the next tick: see the module doc
-                            in_flight = True
                             clock.sent()
                         if tel:
                             tel.row(clock.k - 1, _row(t, clock, info, cmd, data, bus, compute_us))
