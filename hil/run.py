@@ -232,6 +232,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     phase = "init"
     bus = None
     sent_in: int | None = None     # the tick that last sent commands
+    unlogged = None                # that tick's telemetry row, until written: () -> (cycle, row)
 
     def record_fault(e: BaseException) -> None:
         """The fault's event row, flushed before the safe stop starts."""
@@ -244,6 +245,8 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
         if bus is not None and bus.in_flight and sent_in is not None:
             fault_cycle = max(fault_cycle, sent_in + 1)
         if tel is not None and not recorded:
+            if unlogged is not None and sent_in is not None and sent_in < fault_cycle:
+                tel.row(*unlogged())    # the tick sent its commands, its row not yet written
             tel.event(t, fault_cycle, phase, f"fault: {fault_text(e)}")
             recorded = True
 
@@ -298,12 +301,15 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                         sent = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
                         compute_us = clock.done()
                         final = seq.done or (max_cycles is not None and clock.stats.cycles >= max_cycles)
+                        k = clock.k - 1
+                        unlogged = lambda: (k, _row(t, clock, info, cmd, data, bus, compute_us))  # noqa: E731
                         if not final:              # the final tick's command is not sent: the stop follows
-                            sent_in = clock.k - 1
+                            sent_in = k
                             bus.send(cmds, timeout)    # now, not at the next tick: see the module doc
                             clock.sent()
                         if tel:
-                            tel.row(clock.k - 1, _row(t, clock, info, cmd, data, bus, compute_us))
+                            tel.row(*unlogged())
+                        unlogged = None
                         if final:
                             break
                 # The body rests on its stop, unloaded: the context damps, then disables.
