@@ -330,9 +330,6 @@ class _Budget:
         self.slices -= 1
 
 
-_to_message = to_message     # drivers.rawio: the one Frame -> can.Message
-
-
 _open_buses: "weakref.WeakSet[MotorBus]" = weakref.WeakSet()
 
 
@@ -789,7 +786,7 @@ class MotorBus:
             b = m.bus
             try:
                 for f in m.adapter.damping_frames(m.kd_damp):
-                    b.bus.send(_to_message(f), self.safety.send_timeout_s)
+                    b.bus.send(to_message(f), self.safety.send_timeout_s)
                 m.grace += 1  # its reply comes between exchanges: not late
             except (can.CanError, OSError) as e:
                 b.stats.send_errors += 1
@@ -989,7 +986,7 @@ class MotorBus:
             try:
                 m.adapter.begin_exchange()
                 for f in frames_of(m):
-                    b.bus.send(_to_message(f), timeout)
+                    b.bus.send(to_message(f), timeout)
             except Exception as e:  # CanError, OSError (ENOBUFS, a full queue), a closed bus
                 b.stats.send_errors += 1
                 st.send_errors += 1

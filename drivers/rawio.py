@@ -21,9 +21,9 @@ from typing import NamedTuple
 
 import can
 
+from drivers.localbus import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, LocalBus
 from drivers.protocols.base import Frame
 
-CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 CAN_EFF_MASK = 0x1FFFFFFF
 _CAN_FRAME = struct.Struct("=IB3x8s")          # linux/can.h struct can_frame (16 bytes)
 _HEAD = struct.Struct("=IB")
@@ -125,8 +125,6 @@ class LocalIO(FrameIO):
 
 def frame_io(bus: can.BusABC) -> FrameIO:
     """The fastest FrameIO this bus allows."""
-    from drivers.localbus import LocalBus
-
     try:
         from can.interfaces.socketcan import SocketcanBus
     except ImportError:  # pragma: no cover - python-can always ships it

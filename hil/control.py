@@ -105,11 +105,15 @@ def force_from_torque(J: np.ndarray, tau: np.ndarray, g: np.ndarray | float = 0.
 def solve2(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """x = A^-1 b for a 2x2 A, in closed form (np.linalg.solve costs 10x more at this size)."""
     (a, b_), (c, d) = A.tolist()
-    det = a * d - b_ * c
+    return np.array(solve2_terms(a, b_, c, d, float(b[0]), float(b[1])))
+
+
+def solve2_terms(a: float, b: float, c: float, d: float, x0: float, x1: float) -> tuple[float, float]:
+    """solve2 in plain floats: [[a, b], [c, d]]^-1 (x0, x1)."""
+    det = a * d - b * c
     if det == 0.0:
         raise np.linalg.LinAlgError("singular 2x2 matrix (the leg is straight: J has no inverse)")
-    x0, x1 = float(b[0]), float(b[1])
-    return np.array([(d * x0 - b_ * x1) / det, (a * x1 - c * x0) / det])
+    return (d * x0 - b * x1) / det, (a * x1 - c * x0) / det
 
 
 def force_loop(tau_d: np.ndarray, tau_hat: np.ndarray, k_pr: float) -> np.ndarray:

@@ -78,9 +78,7 @@ class LegModel:
         2-link chain (`gravity_closed_form`), else from Pinocchio."""
         c = self._g_coeffs
         if c is not None:
-            q1, q12 = q[0], q[0] + q[1]
-            g2 = c[2] * math.cos(q12) + c[3] * math.sin(q12)
-            return np.array([c[0] * math.cos(q1) + c[1] * math.sin(q1) + g2, g2])
+            return np.array(gravity_of(c, q[0], q[1]))
         return self.gravity_torques_pin(q, h)
 
     def gravity_torques_pin(self, q: np.ndarray, h: float = 0.0) -> np.ndarray:
@@ -138,15 +136,12 @@ class LegModel:
     def joint_reference(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q, qdot) of a foot position and velocity: q = IK(P), qdot = J(q)^-1 V, in plain floats
         (the control loop's call: a third of inverse_kinematics + foot_jacobian + solve2)."""
+        from hil.control import solve2_terms
+
         l1, l2 = self.l1_m, self.l2_m
         q1, q2 = inverse_kinematics(l1, l2, float(P[0]), float(P[1])).tolist()
-        s1, c1, s12, c12 = math.sin(q1), math.cos(q1), math.sin(q1 + q2), math.cos(q1 + q2)
-        a, b, c, d = -l1 * c1 - l2 * c12, -l2 * c12, l1 * s1 + l2 * s12, l2 * s12   # J (foot_jacobian)
-        det = a * d - b * c
-        if det == 0.0:
-            raise np.linalg.LinAlgError("singular 2x2 matrix (the leg is straight: J has no inverse)")
-        vx, vz = float(V[0]), float(V[1])
-        return np.array([q1, q2]), np.array([(d * vx - b * vz) / det, (a * vz - c * vx) / det])
+        J = foot_jacobian_terms(l1, l2, q1, q2)
+        return np.array([q1, q2]), np.array(solve2_terms(*J, float(V[0]), float(V[1])))
 
     # --- stance inverse dynamics (the planner's torque check) ------------------------------
 
@@ -184,11 +179,23 @@ def foot_position(l1: float, l2: float, q1: float, q2: float) -> np.ndarray:
     return np.array([-l1 * s1 - l2 * s12, -l1 * c1 - l2 * c12])
 
 
-def foot_jacobian(l1: float, l2: float, q1: float, q2: float) -> np.ndarray:
+def foot_jacobian_terms(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float, float, float]:
+    """J = dP/dq as (J_xq1, J_xq2, J_zq1, J_zq2), plain floats."""
     s1, c1 = math.sin(q1), math.cos(q1)
     s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-    return np.array([[-l1 * c1 - l2 * c12, -l2 * c12],
-                     [l1 * s1 + l2 * s12, l2 * s12]])
+    return -l1 * c1 - l2 * c12, -l2 * c12, l1 * s1 + l2 * s12, l2 * s12
+
+
+def foot_jacobian(l1: float, l2: float, q1: float, q2: float) -> np.ndarray:
+    a, b, c, d = foot_jacobian_terms(l1, l2, q1, q2)
+    return np.array([[a, b], [c, d]])
+
+
+def gravity_of(coeffs: tuple[float, float, float, float], q1: float, q2: float) -> tuple[float, float]:
+    """g(q) of a planar 2-link leg from its coefficients (gravity_closed_form)."""
+    a1, b1, a2, b2 = coeffs
+    g2 = a2 * math.cos(q1 + q2) + b2 * math.sin(q1 + q2)
+    return a1 * math.cos(q1) + b1 * math.sin(q1) + g2, g2
 
 
 def foot_jacobian_dot(l1: float, l2: float, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
@@ -234,9 +241,7 @@ def gravity_closed_form(leg: LegModel, tol: float = 1e-9) -> tuple[float, float,
     coeffs = (float(a1b1[0]), float(a1b1[1]), float(a2b2[0]), float(a2b2[1]))
     scale = max(1.0, float(np.abs(G_pin).max()))
     for q, h in zip(rng.uniform(-2.5, 2.5, (8, 2)), rng.uniform(-1.0, 1.0, 8)):
-        q1, q12_ = q[0], q[0] + q[1]
-        g2 = coeffs[2] * math.cos(q12_) + coeffs[3] * math.sin(q12_)
-        g = (coeffs[0] * math.cos(q1) + coeffs[1] * math.sin(q1) + g2, g2)
+        g = gravity_of(coeffs, q[0], q[1])
         if np.abs(np.subtract(g, leg.gravity_torques_pin(q, h))).max() > tol * scale:
             return None
     return coeffs

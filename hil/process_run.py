@@ -190,10 +190,11 @@ def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir:
             time.sleep(0.5)           # `hil record` prints nothing until the end: let it open its buses
             if rec.poll() is not None:
                 raise RuntimeError(f"hil record did not start: {rec.stderr.read().strip()[-500:]}")
-            # The wire model off here (the drive delay and arbitration: sim_backend.wire): with it, 2
-            # of about 15 real-time runs at 1 kHz stopped in the bring-up on "no reply for 10
-            # cycles", a stall not yet explained (issue 15's headroom work). hil demo --realtime
-            # and the emulator's own wire tests keep it on.
+            # The wire model off here (the drive delay and arbitration: sim_backend.wire): with it,
+            # about 1 in 12 real-time runs at 1 kHz stopped on "no reply for 10 cycles": the
+            # emulator process without CPU for that long (its own loop 13.8 ms late, `hil demo`
+            # prints it), and replies that wait for the wire are the more exposed. hil demo
+            # --realtime, hil bench and the emulator's own wire tests keep it on.
             emu = subprocess.Popen(prefix + emu_pin + [python, "-m", "sim_backend", "-i", interface, *cargs, *cfg_args,
                                              "--plant", "emulator.bus_timing=false",
                                              "--truth-log", str(truth), "--json"],

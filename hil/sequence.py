@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -210,16 +211,12 @@ class RunSequence:
         gains = self._lowering_gains if self.stage in ("lower", "unload") else self.hop.gains
         return self.hop.saturate(compliant_step(data, ref, q_d, qdot_d, gains, m))
 
-    @property
+    @cached_property
     def _lowering_gains(self):
         """The stance gains with lowering.K_d_N_s_per_m, built once (not every tick)."""
-        g = self.__dict__.get("_lower_gains")
-        if g is None:
-            g = self.hop.gains
-            if len(self.lowering.K_d_N_s_per_m):
-                g = replace(g, K_d=np.array(self.lowering.K_d_N_s_per_m, dtype=float))
-            self.__dict__["_lower_gains"] = g
-        return g
+        if not len(self.lowering.K_d_N_s_per_m):
+            return self.hop.gains
+        return replace(self.hop.gains, K_d=np.array(self.lowering.K_d_N_s_per_m, dtype=float))
 
     def _info(self, data: LegData, F_hat, P_d, z_ref=(NAN, NAN, NAN)) -> HopInfo:
         z_hat = -float(data.P_a[1]) - self.hop.sink(F_hat[1])

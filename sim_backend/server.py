@@ -742,7 +742,8 @@ class BusServer:
         k = 0
         sel = selectors.SelectSelector()   # select(): microseconds; epoll and poll wait whole ms
         resting: dict[int, float] = {}      # fd -> when to listen again (after a receive error)
-        for fd, chan_bus in self._sockets().items():
+        sockets = self._sockets()
+        for fd, chan_bus in sockets.items():
             sel.register(fd, selectors.EVENT_READ, chan_bus)
         fine_timer_slack()
         now_fn, send = self._now, self._send
@@ -758,7 +759,7 @@ class BusServer:
                 for fd, t_back in list(resting.items()):
                     if now >= t_back:
                         del resting[fd]
-                        sel.register(fd, selectors.EVENT_READ, self._sockets().get(fd))
+                        sel.register(fd, selectors.EVENT_READ, sockets[fd])
                 nxt = emu.next_due_s()
                 wake = target if nxt is None or nxt >= target else nxt
                 if resting:
