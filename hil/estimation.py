@@ -61,13 +61,14 @@ class TorqueKalman:
             self._kf.P = np.eye(self.n) * self.r
 
     @property
-    def tau_hat(self) -> np.ndarray:
+    def tau_hat(self) -> tuple[float, ...]:
         if self._kf is not None:
-            return self._kf.x.ravel().copy()
-        return np.array(self.x)
+            return tuple(self._kf.x.ravel().tolist())
+        return tuple(self.x)
 
-    def step(self, tau_model, tau_meas, fresh) -> np.ndarray:
-        """Predict with the driver law's torque, update with the readings that arrived."""
+    def step(self, tau_model, tau_meas, fresh) -> tuple[float, ...]:
+        """Predict with the driver law's torque, update with the readings that arrived;
+        tau_hat, one float per joint."""
         if self._kf is not None:
             return self._step_filterpy(tau_model, tau_meas, fresh)
         a, b, q, r = self.a, 1.0 - self.a, self.q, self.r
@@ -82,9 +83,9 @@ class TorqueKalman:
                 Pi = (1.0 - k) * (1.0 - k) * Pi + k * k * r
             x[i] = xi
             P[i] = Pi
-        return np.array(x)
+        return tuple(x)
 
-    def _step_filterpy(self, tau_model, tau_meas, fresh) -> np.ndarray:
+    def _step_filterpy(self, tau_model, tau_meas, fresh) -> tuple[float, ...]:
         kf = self._kf
         kf.predict(u=np.asarray(tau_model, dtype=float).reshape(self.n, 1))
         fresh = np.asarray(fresh, dtype=bool)
@@ -98,24 +99,31 @@ class TorqueKalman:
                     R[i, i] = 1e12
             z = np.where(fresh, tau_meas, kf.x.ravel()).reshape(self.n, 1)
             kf.update(z, R=R)
-        return kf.x.ravel().copy()
+        return tuple(kf.x.ravel().tolist())
 
 
-def measured(states, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """q_a, qdot_a, tau_meas and fresh of one cycle's ``JointState``s, as arrays (n joints).
-    (Lists, then arrays: twice as fast as np.fromiter at a leg's few joints.)"""
+def measured(states, n: int) -> tuple[tuple, tuple, tuple, list]:
+    """q_a, qdot_a, tau_meas (tuples of floats) and fresh (a list of bools) of one cycle's
+    ``JointState``s (n joints): the controller's per-tick data is plain floats (numpy costs
+    more than the arithmetic on a leg's few joints)."""
     q, qdot, tau, fresh = [], [], [], []
     for s in states:
         q.append(s.q_rad)
         qdot.append(s.qdot_rad_s)
         tau.append(s.tau_Nm)
         fresh.append(s.fresh)
-    return np.array(q), np.array(qdot), np.array(tau), np.array(fresh, dtype=bool)
+    return tuple(q), tuple(qdot), tuple(tau), fresh
 
 
-def driver_law_torque(q_d, qdot_d, tau_ff, kp, kd, q_a, qdot_a) -> np.ndarray:
-    """The MIT driver law on the last command, evaluated at the measured state."""
+def driver_law(q_d: float, qdot_d: float, tau_ff: float, kp: float, kd: float,
+               q_a: float, qdot_a: float) -> float:
+    """The MIT driver law of one joint on its last command, at the measured state."""
     return kp * (q_d - q_a) + kd * (qdot_d - qdot_a) + tau_ff
+
+
+def driver_law_torque(q_d, qdot_d, tau_ff, kp, kd, q_a, qdot_a) -> tuple[float, ...]:
+    """driver_law for every joint (sequences, one value per joint)."""
+    return tuple(map(driver_law, q_d, qdot_d, tau_ff, kp, kd, q_a, qdot_a))
 
 
 def kalman_from_config(cfg, dt_s: float) -> TorqueKalman:

@@ -230,7 +230,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     error: BaseException | None = None
     fault_cycle: int | None = None
     recorded = False
-    peak_tau_hat = np.zeros(n)
+    peak_tau_hat = [0.0] * n
     t = 0.0
     phase = "init"
     bus = None
@@ -266,10 +266,10 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 states = bus.enable()
                 # The command that produced the torque a reply reports is the one in force BEFORE
                 # the command that reply answers: enable() left a zero-gain hold in force.
-                q_a = np.array([s.q_rad for s in states])
-                hold = (q_a.copy(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+                zeros = (0.0,) * n
+                hold = (tuple(s.q_rad for s in states), zeros, zeros, zeros, zeros)
                 in_force = last = sent = hold
-                kf.reset(np.array([s.tau_Nm for s in states]))
+                kf.reset([s.tau_Nm for s in states])
                 replies = ReplyCounter(bus)
                 motor_stats = list(bus.stats.values())
                 cmds = None
@@ -289,11 +289,14 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             links.update(new, lost)
                         tau_model = driver_law_torque(*in_force, q_a, qdot_a)
                         tau_hat = kf.step(tau_model, tau_meas, new)
-                        np.maximum(peak_tau_hat, np.abs(tau_hat), out=peak_tau_hat)
+                        for i, x in enumerate(tau_hat):
+                            if not abs(x) <= peak_tau_hat[i]:    # NaN too, as np.maximum
+                                peak_tau_hat[i] = abs(x)
                         J = model.foot_jacobian(q_a)
                         P_a = model.foot_position(q_a)
-                        data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, new,
-                                       model.gravity_torques(q_a))
+                        qdot_arr = np.array(qdot_a)
+                        data = LegData(t, np.array(q_a), qdot_arr, np.array(tau_meas), np.array(tau_hat), P_a,
+                                       J @ qdot_arr, J, new, model.gravity_torques(q_a))
                         cmd, info = seq.step(t, data)
                         if fault_hook is not None:
                             cmd = fault_hook(clock.k - 1, t, cmd)
@@ -351,11 +354,9 @@ def fault_text(e: BaseException) -> str:
 
 def _row(t, clock: Clock, info, cmd, data: LegData, motor_stats, compute_us: float) -> list:
     """The cycle's telemetry row (hil.telemetry.columns), plain floats."""
-    cols = (cmd.q_d.tolist(), data.q_a.tolist(), cmd.qdot_d.tolist(), data.qdot_a.tolist(),
-            cmd.tau_d.tolist(), data.tau_hat.tolist(), data.tau_meas.tolist(), cmd.tau_ff.tolist(),
-            cmd.k_pq.tolist(), cmd.k_dq.tolist())
     row = [t, clock.k - 1, info.phase, int(info.contact)]
-    for joint in zip(*cols):
+    for joint in zip(cmd.q_d, data.q_a, cmd.qdot_d, data.qdot_a, cmd.tau_d, data.tau_hat, data.tau_meas,
+                     cmd.tau_ff, cmd.k_pq, cmd.k_dq):
         row += joint
     missing = late = 0
     for s in motor_stats:

@@ -6,7 +6,7 @@ import pytest
 from hil.config import G, load_config
 from hil.control import (Gains, LegData, LegReference, compliant_step, force_from_torque, force_loop,
                          impedance_force, joint_torque, position_loop)
-from hil.estimation import TorqueKalman, driver_law_torque
+from hil.estimation import TorqueKalman, driver_law, driver_law_torque
 from hil.model import load_model
 
 
@@ -100,7 +100,9 @@ def test_kalman_skips_missing_readings():
     kf.reset(np.array([0.0, 0.0]))
     est = kf.step(np.array([10.0, 10.0]), np.array([1000.0, 10.0]), np.array([False, True]))
     assert abs(est[0] - 10.0) < 1.0   # the missing (absurd) reading did not pull joint 0
-    assert driver_law_torque(1.0, 0.0, 5.0, 100.0, 2.0, 0.9, 1.0) == pytest.approx(100 * 0.1 - 2.0 + 5.0)
+    assert driver_law(1.0, 0.0, 5.0, 100.0, 2.0, 0.9, 1.0) == pytest.approx(100 * 0.1 - 2.0 + 5.0)
+    assert driver_law_torque((1.0, 0.0), (0.0, 0.0), (5.0, 1.0), (100.0, 0.0), (2.0, 0.0), (0.9, 0.0), (1.0, 0.0)) == \
+        pytest.approx((100 * 0.1 - 2.0 + 5.0, 1.0))
 
 
 def test_scalar_kalman_equals_filterpy():
