@@ -72,6 +72,54 @@ target_link_libraries(_kernel PRIVATE hil_kernel_physics)
 set_target_properties(_kernel PROPERTIES CXX_EXTENSIONS OFF)
 install(TARGETS _kernel LIBRARY DESTINATION sim_backend)
 
+# The control tick's own Python, compiled (Cython, pure-Python mode: these same .py files, no
+# Cython syntax, no type declarations: every value stays a Python object, so every result is
+# the interpreter's, bit for bit). A wheel gets it by default (pip install ., pip wheel .): the
+# offline loop runs about 1.5x faster (bench/bench_offline.py). An editable install does not:
+# there the package's .py files are what runs, so an edit takes effect without a rebuild (the
+# compiled module would shadow it). -DHIL_COMPILE_TICK=ON|OFF overrides either
+# (pip install -C cmake.define.HIL_COMPILE_TICK=OFF .). The list is docs/design.md's
+# "Speed"; a module not on it runs as Python, as does everything when this is off.
+if(SKBUILD_STATE STREQUAL "wheel")
+  set(_hil_compile_tick_default ON)
+else()
+  set(_hil_compile_tick_default OFF)
+endif()
+option(HIL_COMPILE_TICK "compile the control tick's Python modules with Cython" ${_hil_compile_tick_default})
+set(HIL_TICK_MODULES
+  hil/run.py hil/loop.py hil/estimation.py hil/sequence.py hil/hop.py hil/control.py hil/model.py
+  hil/planning.py
+  drivers/bus.py drivers/safety.py drivers/protocols/mit.py
+  sim_backend/server.py sim_backend/motor.py sim_backend/plant.py sim_backend/kernel.py
+  sim_backend/truth.py)
+if(HIL_COMPILE_TICK)
+  check_language(C)
+  if(NOT CMAKE_C_COMPILER)
+    message(FATAL_ERROR " hil: compiling the control tick's modules needs a C compiler: apt install gcc (or set CC), or build with -C cmake.define.HIL_COMPILE_TICK=OFF")
+  endif()
+  enable_language(C)
+  foreach(src IN LISTS HIL_TICK_MODULES)
+    string(REGEX REPLACE "\\.py$" "" _mod "${src}")        # hil/run
+    string(REPLACE "/" "." _dotted "${_mod}")                # hil.run
+    string(REPLACE "/" "_" _target "tick_${_mod}")           # tick_hil_run
+    get_filename_component(_name "${_mod}" NAME)
+    get_filename_component(_dir "${_mod}" DIRECTORY)
+    set(_c "${CMAKE_CURRENT_BINARY_DIR}/cython/${_target}.c")
+    add_custom_command(OUTPUT "${_c}"
+      COMMAND "${Python_EXECUTABLE}" -m cython -3 --module-name "${_dotted}"
+              -X annotation_typing=False -o "${_c}" "${CMAKE_CURRENT_SOURCE_DIR}/${src}"
+      DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${src}" VERBATIM)
+    Python_add_library(${_target} MODULE WITH_SOABI "${_c}")
+    set_target_properties(${_target} PROPERTIES OUTPUT_NAME "${_name}")
+    # -O1: the code is calls into the interpreter, -O2 buys little and doubles the compile;
+    # no FP contraction (a fused multiply-add would change a result's last bit on aarch64)
+    target_compile_options(${_target} PRIVATE
+      $<$<C_COMPILER_ID:GNU,Clang,AppleClang>:-O1 -g0 -ffp-contract=off>)
+    install(TARGETS ${_target} LIBRARY DESTINATION "${_dir}")
+  endforeach()
+  message(STATUS "hil: the control tick's modules compiled (HIL_COMPILE_TICK=ON)")
+endif()
+
 # The configs (the default leg, the catalogue, the stands, the sweep specs) ship in the wheel as
 # hil/_config: a wheel installed without the source tree still runs `hil demo` (hil.config's
 # DEFAULT_CONFIG prefers the tree's config/ where there is one).

@@ -971,7 +971,7 @@ class MotorBus:
                 if not waiting or acks.over(now):
                     break
                 due = [m.next_send for m in waiting if m.sends_left > 0]
-                self._stop_wait(min([acks.until(now), *due]))
+                self._stop_wait(min([acks.until(now)] + due))
                 acks.waited()
         except Exception as e:
             self.close_errors.append(f"disable: {type(e).__name__}: {e}")
