@@ -42,8 +42,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from hil.config import ConfigError, G
-from hil.control import (Gains, LegCommand, LegData, LegReference, compliant_step, critical_joint_damping,
-                         force_from_torque, solve2, stiff_step, vertical_damping_ratio)
+from hil.control import (ZERO_G, Gains, LegCommand, LegData, LegReference, compliant_step, critical_joint_damping,
+                         force_from_torque_terms, stiff_step, vertical_damping_ratio)
 from hil.hop_plan import Durations, HopParams, choose_durations, plan_landing, plan_takeoff
 from hil.model import LegModel
 from hil.planning import Knot, Trajectory, min_jerk, rest_to_rest_s
@@ -71,9 +71,9 @@ class HopInfo:
     zddot_d: float
     z_hat: float
     zdot_hat: float
-    F_hat: np.ndarray
+    F_hat: tuple[float, float]
     contact: bool
-    P_d: np.ndarray
+    P_d: tuple[float, float]
 
 
 @dataclass
@@ -126,6 +126,10 @@ class HopController:
                               else [REFERENCE_SPEED_SHARE * float(x) for x in self.qdot_max])
         if self.mode == "stiff-buffered" and self.buffered_k_dq is None:
             self.buffered_k_dq = buffered_damping(self.model, self.params.h2, self.stiff_k_pq, self.m).k_dq
+        # ... and the stiff gains, as they go into the LegCommand
+        self._stiff_k_pq = tuple(map(float, self.stiff_k_pq))
+        self._stiff_k_dq = tuple(map(float, self.stiff_k_dq))
+        self._buffered_k_dq = None if self.buffered_k_dq is None else tuple(map(float, self.buffered_k_dq))
 
     @property
     def buffered(self) -> bool:
@@ -139,7 +143,7 @@ class HopController:
     # --- the tick --------------------------------------------------------------------------
 
     def step(self, t: float, data: LegData) -> tuple[LegCommand, HopInfo]:
-        F_hat = force_from_torque(data.J, data.tau_hat, 0.0 if self.phase == "flight" else data.g)
+        F_hat = force_from_torque_terms(data.J, data.tau_hat, ZERO_G if self.phase == "flight" else data.g)
         z_hat, zdot_hat = self._estimate_body(t, data, F_hat[1])
         if self.phase == "init":
             self._start_stand(t, z_hat, first=True)
@@ -152,8 +156,8 @@ class HopController:
         else:
             # stiff-buffered: the landing's own damping from touchdown to P5; else as stiff
             landing = self.mode == "stiff-buffered" and self.phase == "landing"
-            k_dq = self.buffered_k_dq if landing else self.stiff_k_dq
-            cmd = stiff_step(data, ref, q_d, qdot_d, self.stiff_k_pq, k_dq, self.m)
+            k_dq = self._buffered_k_dq if landing else self._stiff_k_dq
+            cmd = stiff_step(data, ref, q_d, qdot_d, self._stiff_k_pq, k_dq, self.m)
         cmd = self.saturate(cmd)
         contact = self.phase != "flight"
         info = HopInfo(self.phase, z_ref[0], z_ref[1], z_ref[2], z_hat, zdot_hat, F_hat, contact, ref.P_d)
@@ -167,7 +171,7 @@ class HopController:
             tau = t - t_lo
             return z_lo + v_lo * tau - 0.5 * G * tau * tau, v_lo - G * tau
         # stance: the leg's length, less what the foot pad and ground give under the load
-        return -float(data.P_a[1]) - self.sink(F_hat_z), -float(data.V_a[1])
+        return -data.P_a[1] - self.sink(F_hat_z), -data.V_a[1]
 
     def sink(self, F_z: float) -> float:
         """How far the foot sinks under a vertical load (robot.foot_stiffness_N_per_m)."""
@@ -236,34 +240,44 @@ class HopController:
         """The stance leg for a planned body height: longer than z by what the foot sinks under
         the planned ground force m (g + a_d)."""
         length = z + self.sink(self.m * (G + zddot))
-        return LegReference(P_d=np.array([0.0, -length]), V_d=np.array([0.0, -zdot]), a_d=zddot, stance=True)
+        return LegReference(P_d=(0.0, -length), V_d=(0.0, -zdot), a_d=zddot, stance=True)
 
-    def joint_targets(self, ref: LegReference) -> tuple[np.ndarray, np.ndarray]:
+    def joint_targets(self, ref: LegReference) -> tuple[tuple, tuple]:
         """(q_d, qdot_d) of a leg reference: inverse kinematics, and J(q_d)^-1 V_d, scaled down
         (direction kept) to what the joints can do: a reference the safety layer would refuse
         is the controller's error, not the leg's."""
         q_d, qdot_d = self.model.joint_reference(ref.P_d, ref.V_d)
         excess = self._speed_excess(qdot_d)
-        return q_d, (qdot_d / excess if excess > 1.0 else qdot_d)
+        return q_d, (tuple(v / excess for v in qdot_d) if excess > 1.0 else qdot_d)
 
     def saturate(self, cmd: LegCommand) -> LegCommand:
         """The feed-forward cut to the joints' torque limits, counted: a request beyond what the
         actuator gives (a late reading at touchdown on a plant stiffer than the model) is
         saturation, as the drive would apply it, not a controller error."""
         # plain floats: numpy's reductions cost 3 us on 2-vectors, every tick
-        if self.tau_max is None or all(-m <= t <= m for t, m in zip(cmd.tau_ff.tolist(), self._tau_max)):
+        tau_max = self._tau_max
+        if tau_max is None:
+            return cmd
+        for t, m in zip(cmd.tau_ff, tau_max):
+            if not -m <= t <= m:
+                break
+        else:
             return cmd
         self.torque_saturated += 1
-        return replace(cmd, tau_ff=np.clip(cmd.tau_ff, -self.tau_max, self.tau_max))
+        # as np.clip: NaN stays NaN (max and min return their first argument then)
+        return replace(cmd, tau_ff=tuple(min(max(t, -m), m) for t, m in zip(cmd.tau_ff, tau_max)))
 
-    def _speed_excess(self, qdot: np.ndarray) -> float:
+    def _speed_excess(self, qdot) -> float:
         """By how much joint speeds ``qdot`` exceed REFERENCE_SPEED_SHARE of the limits (>= 1)."""
-        if self.qdot_max is None:
-            return 1.0
-        return max(1.0, *(abs(v) / m for v, m in zip(qdot.tolist(), self._qdot_ref_max)))
+        excess = 1.0
+        if self.qdot_max is not None:
+            for v, m in zip(qdot, self._qdot_ref_max):
+                if abs(v) / m > excess:
+                    excess = abs(v) / m
+        return excess
 
     def _hold(self, length: float, stance: bool) -> LegReference:
-        return LegReference(P_d=np.array([0.0, -length]), V_d=np.zeros(2), a_d=0.0, stance=stance)
+        return LegReference(P_d=(0.0, -length), V_d=(0.0, 0.0), a_d=0.0, stance=stance)
 
     def _liftoff(self, t: float) -> None:
         _, z_end, v_end = self._push_end_state
@@ -276,15 +290,15 @@ class HopController:
 
     def _touchdown(self, t: float, data: LegData, z_hat: float, zdot_hat: float) -> None:
         p = self.params
-        z0 = -float(data.P_a[1])
+        z0 = -data.P_a[1]
         rec = self.records[-1]
         rec.touchdown_t, rec.touchdown_speed = t, zdot_hat
         self.phase = "landing"
         if self.buffered:   # re-plan P4 -> P5 from the measured state (eq. 6-7)
             # ... at a compression speed the joints can follow: landing faster than the knee can
             # bend (a foot that touches down late, a soft pad) leaves the rest to the impedance
-            q0 = self.model.inverse_kinematics(np.array([0.0, -z0]))
-            v0 = zdot_hat / self._speed_excess(solve2(self.model.foot_jacobian(q0), np.array([0.0, -zdot_hat])))
+            _, qdot0 = self.model.joint_reference((0.0, -z0), (0.0, -zdot_hat))
+            v0 = zdot_hat / self._speed_excess(qdot0)
             rec.touchdown_plan_speed = v0
             self._traj = plan_landing(p, self.durations, t0=t, start=Knot(z0, v0, p.landing_a0))
         else:  # the stiff baseline has no landing buffer: it holds the take-off length stiffly

@@ -81,6 +81,21 @@ class LegModel:
             return np.array(gravity_of(c, q[0], q[1]))
         return self.gravity_torques_pin(q, h)
 
+    def leg_state(self, q_a, qdot_a) -> tuple[tuple, tuple, tuple, tuple]:
+        """(P_a, V_a, J, g) at the measured joint state, plain floats (the control loop's one
+        kinematics call a tick): P(q_a), V_a = J qdot_a, J by rows, g(q_a)."""
+        q1, q2 = q_a
+        J_x1, J_x2, J_z1, J_z2 = foot_jacobian_terms(self.l1_m, self.l2_m, q1, q2)
+        J = ((J_x1, J_x2), (J_z1, J_z2))
+        # The hip turns the whole leg: dP/dq1 is P turned by 90 degrees about y, P = (-J_z1, J_x1)
+        # (the same floats as foot_position's).
+        P_a = (-J_z1, J_x1)
+        # numpy's product, not J_x1 qdot_1 + J_x2 qdot_2: its BLAS fuses the multiply-adds (FMA)
+        V_a = tuple(np.dot(J, qdot_a).tolist())
+        c = self._g_coeffs
+        g = gravity_of(c, q1, q2) if c is not None else tuple(self.gravity_torques_pin(q_a).tolist())
+        return P_a, V_a, J, g
+
     def gravity_torques_pin(self, q: np.ndarray, h: float = 0.0) -> np.ndarray:
         """g(q) from Pinocchio's generalized gravity (the reference for the closed form)."""
         x = self._x_scratch
@@ -125,6 +140,10 @@ class LegModel:
         """P(q), foot relative to hip (x, z)."""
         return foot_position(self.l1_m, self.l2_m, q[0], q[1])
 
+    def foot_position_terms(self, q) -> tuple[float, float]:
+        """foot_position in plain floats."""
+        return foot_position_terms(self.l1_m, self.l2_m, q[0], q[1])
+
     def foot_jacobian(self, q: np.ndarray) -> np.ndarray:
         """J = dP/dq (2x2)."""
         return foot_jacobian(self.l1_m, self.l2_m, q[0], q[1])
@@ -133,15 +152,15 @@ class LegModel:
         """q for a foot position P (knee bent forward, q_knee > 0). ReachError out of reach."""
         return inverse_kinematics(self.l1_m, self.l2_m, P[0], P[1])
 
-    def joint_reference(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q, qdot) of a foot position and velocity: q = IK(P), qdot = J(q)^-1 V, in plain floats
-        (the control loop's call: a third of inverse_kinematics + foot_jacobian + solve2)."""
+    def joint_reference(self, P, V) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(q, qdot) of a foot position and velocity (x, z): q = IK(P), qdot = J(q)^-1 V, in plain
+        floats (the control loop's call: inverse_kinematics + foot_jacobian + solve2 without numpy)."""
         from hil.control import solve2_terms
 
         l1, l2 = self.l1_m, self.l2_m
-        q1, q2 = inverse_kinematics(l1, l2, float(P[0]), float(P[1])).tolist()
-        J = foot_jacobian_terms(l1, l2, q1, q2)
-        return np.array([q1, q2]), np.array(solve2_terms(*J, float(V[0]), float(V[1])))
+        q = inverse_kinematics_terms(l1, l2, P[0], P[1])
+        J = foot_jacobian_terms(l1, l2, q[0], q[1])
+        return q, solve2_terms(*J, V[0], V[1])
 
     # --- stance inverse dynamics (the planner's torque check) ------------------------------
 
@@ -174,9 +193,14 @@ class LegModel:
 # --- pure 2-link functions (plain floats: cheap in the control loop) -------------------------
 
 def foot_position(l1: float, l2: float, q1: float, q2: float) -> np.ndarray:
+    return np.array(foot_position_terms(l1, l2, q1, q2))
+
+
+def foot_position_terms(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float]:
+    """P(q) as (P_x, P_z), plain floats."""
     s1, c1 = math.sin(q1), math.cos(q1)
     s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-    return np.array([-l1 * s1 - l2 * s12, -l1 * c1 - l2 * c12])
+    return -l1 * s1 - l2 * s12, -l1 * c1 - l2 * c12
 
 
 def foot_jacobian_terms(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float, float, float]:
@@ -207,6 +231,11 @@ def foot_jacobian_dot(l1: float, l2: float, q: np.ndarray, qdot: np.ndarray) -> 
 
 
 def inverse_kinematics(l1: float, l2: float, px: float, pz: float) -> np.ndarray:
+    return np.array(inverse_kinematics_terms(l1, l2, px, pz))
+
+
+def inverse_kinematics_terms(l1: float, l2: float, px: float, pz: float) -> tuple[float, float]:
+    """q = (q1, q2) of the foot at (px, pz), the knee bent forward (q2 >= 0), plain floats."""
     r2 = px * px + pz * pz
     c2 = (r2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
     if not -1.0 <= c2 <= 1.0 or not math.isfinite(c2):
@@ -214,7 +243,7 @@ def inverse_kinematics(l1: float, l2: float, px: float, pz: float) -> np.ndarray
                          f"(distance {math.sqrt(r2):.4f} m, reach {abs(l1 - l2):.4f}..{l1 + l2:.4f} m)")
     q2 = math.acos(c2)
     q1 = math.atan2(-px, -pz) - math.atan2(l2 * math.sin(q2), l1 + l2 * c2)
-    return np.array([q1, q2])
+    return q1, q2
 
 
 def gravity_closed_form(leg: LegModel, tol: float = 1e-9) -> tuple[float, float, float, float] | None:

@@ -290,10 +290,9 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                         tau_model = driver_law_torque(*in_force, q_a, qdot_a)
                         tau_hat = kf.step(tau_model, tau_meas, new)
                         np.maximum(peak_tau_hat, np.abs(tau_hat), out=peak_tau_hat)
-                        J = model.foot_jacobian(q_a)
-                        P_a = model.foot_position(q_a)
-                        data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, J @ qdot_a, J, new,
-                                       model.gravity_torques(q_a))
+                        q, qdot = tuple(q_a.tolist()), tuple(qdot_a.tolist())   # the controller's: plain floats
+                        P_a, V_a, J, g = model.leg_state(q, qdot)
+                        data = LegData(t, q, qdot, tuple(tau_meas.tolist()), tuple(tau_hat.tolist()), P_a, V_a, J, new, g)
                         cmd, info = seq.step(t, data)
                         if fault_hook is not None:
                             cmd = fault_hook(clock.k - 1, t, cmd)
@@ -301,8 +300,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             if tel:
                                 tel.event(t, clock.k - 1, info.phase, f"phase {info.phase}")
                             phase = info.phase
-                        cmds = list(map(JointCommand, cmd.q_d.tolist(), cmd.qdot_d.tolist(), cmd.k_pq.tolist(),
-                                        cmd.k_dq.tolist(), cmd.tau_ff.tolist()))
+                        cmds = list(map(JointCommand, cmd.q_d, cmd.qdot_d, cmd.k_pq, cmd.k_dq, cmd.tau_ff))
                         sent = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
                         compute_us = clock.done()
                         final = seq.done or (max_cycles is not None and clock.stats.cycles >= max_cycles)
@@ -351,9 +349,8 @@ def fault_text(e: BaseException) -> str:
 
 def _row(t, clock: Clock, info, cmd, data: LegData, motor_stats, compute_us: float) -> list:
     """The cycle's telemetry row (hil.telemetry.columns), plain floats."""
-    cols = (cmd.q_d.tolist(), data.q_a.tolist(), cmd.qdot_d.tolist(), data.qdot_a.tolist(),
-            cmd.tau_d.tolist(), data.tau_hat.tolist(), data.tau_meas.tolist(), cmd.tau_ff.tolist(),
-            cmd.k_pq.tolist(), cmd.k_dq.tolist())
+    cols = (cmd.q_d, data.q_a, cmd.qdot_d, data.qdot_a, cmd.tau_d, data.tau_hat, data.tau_meas, cmd.tau_ff,
+            cmd.k_pq, cmd.k_dq)
     row = [t, clock.k - 1, info.phase, int(info.contact)]
     for joint in zip(*cols):
         row += joint

@@ -33,7 +33,7 @@ from functools import cached_property
 import numpy as np
 
 from hil.bringup import BringUpError, JointLimit, JointMove, bounded_command, check_pose, plan_move, start_pose
-from hil.control import LegCommand, LegData, LegReference, compliant_step, force_from_torque
+from hil.control import LegCommand, LegData, LegReference, compliant_step, force_from_torque_terms
 from hil.hop import HopController, HopInfo
 from hil.planning import Knot, Trajectory, min_jerk, rest_to_rest_s
 
@@ -65,6 +65,11 @@ class RunSequence:
     _weigh: list = field(default_factory=list)   # lift: F_hat_z samples while held at rest
     weight_N: float = NAN                     # the body weighed by the leg at the lift's end
 
+    def __post_init__(self):
+        # the move's gains as they go into its LegCommand: plain floats
+        self._k_p_move = tuple(map(float, self.k_p_move))
+        self._k_d_move = tuple(map(float, self.k_d_move))
+
     @property
     def done(self) -> bool:
         return self.stage == "done"
@@ -85,7 +90,7 @@ class RunSequence:
             else:
                 self._mark(t, info.phase)
             return cmd, info
-        F_hat = force_from_torque(data.J, data.tau_hat, data.g)
+        F_hat = force_from_torque_terms(data.J, data.tau_hat, data.g)
         if self.stage == "move":
             return self._move_step(t, data, F_hat)
         if self.stage == "reach":
@@ -128,8 +133,10 @@ class RunSequence:
         q_ref, qdot_ref = mv.reference(t)
         q_d, qdot_d, tau_ff = bounded_command(q_ref, qdot_ref, data.q_a, data.qdot_a, data.g,
                                               self.k_p_move, self.k_d_move, b.tau_max_Nm)
-        cmd = LegCommand(q_d, qdot_d, tau_ff, self.k_p_move, self.k_d_move, tau_ff, np.zeros(2))
-        info = self._info(data, F_hat, self.hop.model.foot_position(q_ref))
+        tau_ff = tuple(tau_ff.tolist())
+        cmd = LegCommand(tuple(q_d.tolist()), tuple(qdot_d.tolist()), tau_ff, self._k_p_move, self._k_d_move,
+                         tau_ff, (0.0, 0.0))
+        info = self._info(data, F_hat, self.hop.model.foot_position_terms(q_ref))
         err = np.abs(data.q_a - mv.q1)
         if t >= mv.t_end:
             if np.all(err <= b.pose_tolerance_rad):
@@ -158,7 +165,7 @@ class RunSequence:
                                f"(hop.h0_m + bringup.contact_extension_m = {self._traj.evaluate(self._traj.t_end):.3f} m) "
                                f"and carries F_hat_z = {F_hat[1]:.0f} N")
         L, Ldot, _, _ = self._traj.state(t)
-        ref = LegReference(P_d=np.array([0.0, -L]), V_d=np.array([0.0, -Ldot]), a_d=0.0, stance=True)
+        ref = LegReference(P_d=(0.0, -L), V_d=(0.0, -Ldot), a_d=0.0, stance=True)
         return self._impedance(data, ref, 0.0), self._info(data, F_hat, ref.P_d)
 
     def _begin_load(self, t: float, data: LegData) -> None:
@@ -249,7 +256,7 @@ class RunSequence:
         """Eq. 11 with the share s of the weight, the leg held at self._length (plus the foot's
         sink under that load, plus the lift)."""
         length = self._length + self.hop.sink(s * self.mg) + lift
-        ref = LegReference(P_d=np.array([0.0, -length]), V_d=np.zeros(2), a_d=0.0, stance=True)
+        ref = LegReference(P_d=(0.0, -length), V_d=(0.0, 0.0), a_d=0.0, stance=True)
         return self._impedance(data, ref, s * self.m), self._info(data, F_hat, ref.P_d)
 
     def _impedance(self, data: LegData, ref: LegReference, m: float) -> LegCommand:
@@ -268,13 +275,12 @@ class RunSequence:
 
     def _z_hat(self, data: LegData, F_hat) -> float:
         """The body height, the foot on the ground sunk under F_hat_z (as hil.hop's stance)."""
-        return -float(data.P_a[1]) - self.hop.sink(F_hat[1])
+        return -data.P_a[1] - self.hop.sink(F_hat[1])
 
     def _info(self, data: LegData, F_hat, P_d, z_ref=(NAN, NAN, NAN)) -> HopInfo:
         z_hat = self._z_hat(data, F_hat)
-        contact = bool(F_hat[1] >= CONTACT_FORCE_FRACTION * self.mg)
-        return HopInfo(self.stage, z_ref[0], z_ref[1], z_ref[2], z_hat, -float(data.V_a[1]), F_hat, contact,
-                       np.asarray(P_d, float))
+        contact = F_hat[1] >= CONTACT_FORCE_FRACTION * self.mg
+        return HopInfo(self.stage, z_ref[0], z_ref[1], z_ref[2], z_hat, -data.V_a[1], F_hat, contact, P_d)
 
     def summary(self) -> dict:
         """When each stage ran (controller time, s), and the bring-up / lowering durations."""

@@ -53,18 +53,17 @@ def components(quick: bool = False, *, emulator) -> list[dict]:
     add("Kalman step, all joints (hil.estimation)", median_us(lambda: kf.step(u, z, fresh), r), "us",
         "filterpy KalmanFilter predict+update", median_us(filterpy_step, r))
 
-    q = leg.inverse_kinematics(np.array([0.0, -0.6]))
-    J = leg.foot_jacobian(q)
-    data = LegData(0.0, q, np.zeros(2), np.zeros(2), np.zeros(2), leg.foot_position(q), np.zeros(2), J,
-                   fresh, leg.gravity_torques(q))
+    # the tick's data as hil.run hands them over: plain floats
+    q, zero = tuple(leg.inverse_kinematics(np.array([0.0, -0.6])).tolist()), (0.0, 0.0)
+    P_a, V_a, J, g = leg.leg_state(q, zero)
+    data = LegData(0.0, q, zero, zero, zero, P_a, V_a, J, [True, True], g)
     ctrl = controller_from_config(cfg, leg)
-    ref = LegReference(np.array([0.0, -0.6]), np.zeros(2), 0.0, True)
+    ref = LegReference((0.0, -0.6), zero, 0.0, True)
     add("impedance + hybrid step (eq. 8-11)", median_us(
-        lambda: compliant_step(data, ref, q, np.zeros(2), ctrl.gains, 97.0), r), "us")
+        lambda: compliant_step(data, ref, q, zero, ctrl.gains, 97.0), r), "us")
     ctrl.step(0.0, data)
     add("hop controller step (state machine, IK, eq. 8-11)", median_us(lambda: ctrl.step(0.01, data), r), "us")
-    add("leg kinematics: P, J, g(q)", median_us(
-        lambda: (leg.foot_position(q), leg.foot_jacobian(q), leg.gravity_torques(q)), r), "us")
+    add("leg kinematics: P, V, J, g(q) (LegModel.leg_state)", median_us(lambda: leg.leg_state(q, zero), r), "us")
 
     ranges = mit.MitRanges(-12.5, 12.5, -65, 65, 0, 500, 0, 5, -150, 150)
     cmd = mit.MitCommand(1.0, 0.5, 20.0, 0.5, 3.0)

@@ -162,3 +162,80 @@ def test_stiff_buffered_damping_override(leg):
         buffered_damping_from_config(with_kd((100.0, 151.0)), leg)
     with pytest.raises(ConfigError, match="expected 2 values"):
         buffered_damping_from_config(with_kd((100.0,)), leg)
+
+
+def test_plain_float_terms_are_the_array_equations_bit_for_bit(leg):
+    """Each equation's *_terms twin (plain floats, the tick's) gives the very floats of its array
+    form: eq. 11 and -J^T F + g as numpy writes them (its matrix product included), eq. 8, 9."""
+    from hil.control import (force_from_torque_terms, force_loop_terms, impedance_force_terms,
+                             joint_torque_terms, position_loop_terms, solve2)
+
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        q = leg.inverse_kinematics(np.array([rng.uniform(-0.2, 0.2), -rng.uniform(0.4, 0.9)]))
+        J = leg.foot_jacobian(q)
+        Jt = tuple(map(tuple, J.tolist()))
+        P_a, V_a, P_d, V_d, K_p, K_d, F, g, tau, q_d, qdot_d, qdot = (rng.normal(0, s, 2) for s in (
+            0.5, 2.0, 0.5, 2.0, 1e4, 1e3, 1e3, 50.0, 500.0, 1.0, 5.0, 5.0))
+        a_d, m, k_pr = rng.normal(0, 9.0), 97.0, 0.3
+        pairs = lambda *xs: [tuple(x.tolist()) for x in xs]  # noqa: E731
+        for stance in (True, False):
+            F_np = K_p * (P_a - P_d) + K_d * (V_a - V_d)
+            if stance:
+                F_np[1] += m * (G + a_d)
+            assert impedance_force_terms(*pairs(P_a, V_a, P_d, V_d), a_d, *pairs(K_p, K_d), m, stance) == tuple(F_np.tolist())
+            assert impedance_force(P_a, V_a, P_d, V_d, a_d, K_p, K_d, m, stance).tolist() == F_np.tolist()
+        for g_np, g_t in ((g, tuple(g.tolist())), (0.0, (0.0, 0.0))):
+            ref = (-J.T @ F + g_np).tolist()
+            assert joint_torque_terms(Jt, tuple(F.tolist()), g_t) == tuple(ref)
+            assert joint_torque(J, F, g_np).tolist() == ref
+            ref = (-solve2(J.T, tau - g_np)).tolist()
+            assert force_from_torque_terms(Jt, tuple(tau.tolist()), g_t) == tuple(ref)
+            assert force_from_torque(J, tau, g_np).tolist() == ref
+        ref = (F + k_pr * (F - tau)).tolist()
+        assert force_loop_terms(*pairs(F, tau), k_pr) == tuple(ref) and force_loop(F, tau, k_pr).tolist() == ref
+        ref = (K_p * (q_d - q) + K_d * (qdot_d - qdot)).tolist()
+        assert position_loop_terms(*pairs(q_d, qdot_d, q, qdot, K_p, K_d)) == tuple(ref)
+        assert position_loop(q_d, qdot_d, q, qdot, K_p, K_d).tolist() == ref
+
+
+def test_compliant_step_gives_the_same_floats_for_tuples_and_arrays(leg):
+    from hil.control import stiff_step
+
+    gains = Gains(K_p=np.array([2000.0, 15000.0]), K_d=np.array([100.0, 1000.0]), k_pr=0.3,
+                  k_pq=np.array([80.0, 80.0]), k_dq=np.array([4.0, 4.0]))
+    assert gains.K_p == (2000.0, 15000.0) and isinstance(gains.k_pr, float)   # kept as floats
+    q = leg.inverse_kinematics(np.array([0.0, -0.68]))
+    qdot, tau_hat = np.array([0.3, -0.5]), np.array([20.0, -400.0])
+    arr = _data(leg, q, qdot, tau_hat)
+    tup = LegData(0.0, *(tuple(x.tolist()) for x in (q, qdot, tau_hat, tau_hat, arr.P_a, arr.V_a)),
+                  tuple(map(tuple, arr.J.tolist())), [True, True], tuple(arr.g.tolist()))
+    q_d, qdot_d = q + np.array([0.01, -0.02]), np.array([0.1, 0.2])
+    for stance in (True, False):
+        ref = LegReference(P_d=(0.0, -0.69), V_d=(0.0, 0.1), a_d=1.5, stance=stance)
+        for g in (gains, Gains(gains.K_p, gains.K_d, gains.k_pr, gains.k_pq, gains.k_dq, torque_mode=True)):
+            a = compliant_step(arr, ref, q_d, qdot_d, g, 97.0)
+            b = compliant_step(tup, ref, tuple(q_d.tolist()), tuple(qdot_d.tolist()), g, 97.0)
+            for f in ("q_d", "qdot_d", "tau_ff", "k_pq", "k_dq", "tau_d", "F"):
+                assert np.asarray(getattr(a, f)).tolist() == list(getattr(b, f)), f
+        a = stiff_step(arr, ref, q_d, qdot_d, (300.0, 300.0), (9.0, 9.0), 97.0)
+        b = stiff_step(tup, ref, tuple(q_d.tolist()), tuple(qdot_d.tolist()), (300.0, 300.0), (9.0, 9.0), 97.0)
+        assert a.tau_ff == b.tau_ff and a.F == b.F and b.F == ((0.0, 97.0 * (G + 1.5)) if stance else (0.0, 0.0))
+
+
+def test_saturate_cuts_the_feed_forward_as_np_clip_and_counts(leg):
+    import math
+
+    from hil.control import LegCommand
+    from hil.hop import controller_from_config
+
+    ctrl = controller_from_config(load_config(), leg)
+    tau_max = ctrl.tau_max.tolist()
+    cmd = lambda tau: LegCommand((0.0, 1.0), (0.0, 0.0), tau, (80.0, 80.0), (4.0, 4.0), tau, (0.0, 0.0))  # noqa: E731
+    inside = cmd((0.5 * tau_max[0], -tau_max[1]))
+    assert ctrl.saturate(inside) is inside and ctrl.torque_saturated == 0
+    for tau in ((2.0 * tau_max[0], -3.0 * tau_max[1]), (math.nan, 10.0), (-math.inf, 0.5 * tau_max[1])):
+        got = ctrl.saturate(cmd(tau)).tau_ff
+        np.testing.assert_array_equal(got, np.clip(tau, -ctrl.tau_max, ctrl.tau_max))
+        assert isinstance(got, tuple)
+    assert ctrl.torque_saturated == 3

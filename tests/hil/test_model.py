@@ -94,3 +94,36 @@ def test_joint_reference_is_ik_and_the_inverse_jacobian(leg):
         q, qdot = leg.joint_reference(P, V)
         np.testing.assert_allclose(q, leg.inverse_kinematics(P), rtol=0, atol=1e-15)
         np.testing.assert_allclose(qdot, solve2(leg.foot_jacobian(q), V), rtol=1e-12, atol=1e-12)
+
+
+def test_leg_state_is_the_array_kinematics_bit_for_bit(leg):
+    """leg_state (plain floats, the loop's call) gives the same floats as foot_position,
+    J @ qdot, foot_jacobian and gravity_torques, and the Pinocchio g(q) without a closed form."""
+    import dataclasses
+
+    rng = np.random.default_rng(5)
+    no_closed_form = dataclasses.replace(leg)
+    object.__setattr__(no_closed_form, "_g_coeffs", None)
+    for _ in range(200):
+        q = tuple(rng.uniform([-1.5, 0.1], [0.5, 2.6]).tolist())
+        qdot = tuple(rng.uniform(-8.0, 8.0, 2).tolist())
+        P_a, V_a, J, g = leg.leg_state(q, qdot)
+        J_arr = leg.foot_jacobian(np.array(q))
+        assert P_a == tuple(leg.foot_position(np.array(q)).tolist())
+        assert J == tuple(map(tuple, J_arr.tolist()))
+        assert V_a == tuple((J_arr @ np.array(qdot)).tolist())
+        assert g == tuple(leg.gravity_torques(np.array(q)).tolist())
+        assert all(isinstance(x, float) for x in (*P_a, *V_a, *J[0], *J[1], *g))
+        assert no_closed_form.leg_state(q, qdot)[3] == tuple(leg.gravity_torques_pin(np.array(q)).tolist())
+
+
+def test_plain_float_kinematics_are_the_array_ones(leg):
+    from hil.model import foot_position, foot_position_terms, inverse_kinematics, inverse_kinematics_terms
+
+    for P in ((0.0, -0.68), (0.1, -0.5), (-0.2, -0.9)):
+        q = inverse_kinematics_terms(leg.l1_m, leg.l2_m, *P)
+        assert q == tuple(inverse_kinematics(leg.l1_m, leg.l2_m, *P).tolist())
+        assert foot_position_terms(leg.l1_m, leg.l2_m, *q) == tuple(foot_position(leg.l1_m, leg.l2_m, *q).tolist())
+        assert leg.foot_position_terms(q) == pytest.approx(P, abs=1e-12)
+    with pytest.raises(ReachError, match="out of reach"):
+        inverse_kinematics_terms(leg.l1_m, leg.l2_m, 0.0, -1.01)
