@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -187,11 +187,11 @@ class Trajectory:
     def order(self) -> int:
         return self.coeffs.shape[1] - 1
 
-    @property
+    @cached_property            # (read every tick; a frozen dataclass's own, computed once)
     def duration(self) -> float:
         return float(sum(self.durations))
 
-    @property
+    @cached_property
     def t_end(self) -> float:
         return self.t0 + self.duration
 
@@ -215,39 +215,40 @@ class Trajectory:
 
     def state(self, t: float) -> tuple[float, float, float, float]:
         """(z, zdot, zddot, zdddot) at one time t, plain floats (the control loop's call)."""
-        polys = self._polys
-        t_start = self.t0
-        last = len(self.durations) - 1
-        for i, T in enumerate(self.durations):
-            if t < t_start + T or i == last:
-                break
-            t_start += T
+        try:
+            segments = self._segments
+        except AttributeError:
+            segments = self._build_segments()
+        for t_start, t_stop, T, polys, T_pow in segments:
+            if t < t_stop:
+                break                      # else the last segment, s clamped to its end
         s = (t - t_start) / T
         s = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
         out = []
-        for r, c in enumerate(polys[i]):   # Horner on each derivative's coefficients
+        for c, T_r in zip(polys, T_pow):   # Horner on each derivative's coefficients
             acc = 0.0
             for cj in c:
                 acc = acc * s + cj
-            out.append(acc / T ** r)
+            out.append(acc / T_r)
         return out[0], out[1], out[2], out[3]
 
-    @property
-    def _polys(self) -> list:
-        """Per segment, the coefficients in s of z and its first three derivatives, highest
-        power first (built once)."""
-        cache = self.__dict__.get("_poly_cache")
-        if cache is None:
-            n = self.order
-            cache = []
-            for c in self.coeffs.tolist():
-                derivs = []
-                for r in range(4):
-                    d = [c[j] * math.perm(j, r) for j in range(r, n + 1)]
-                    derivs.append(d[::-1] or [0.0])
-                cache.append(derivs)
-            object.__setattr__(self, "_poly_cache", cache)
-        return cache
+    def _build_segments(self) -> tuple:
+        """Per segment, for `state` (built once): its start and end time, its duration T, the
+        coefficients in s of z and its first three derivatives (highest power first), and
+        T^r, r = 0..3 (d^r z / dt^r = d^r z / ds^r / T^r)."""
+        n = self.order
+        segments = []
+        t_start = self.t0
+        for c, T in zip(self.coeffs.tolist(), self.durations):
+            polys = []
+            for r in range(4):
+                d = [c[j] * math.perm(j, r) for j in range(r, n + 1)]
+                polys.append(d[::-1] or [0.0])
+            segments.append((t_start, t_start + T, T, polys, tuple(T ** r for r in range(4))))
+            t_start += T
+        segments = tuple(segments)
+        object.__setattr__(self, "_segments", segments)
+        return segments
 
     def segment(self, i: int) -> "Trajectory":
         """Segment i alone (same coefficients), starting at its own start time."""

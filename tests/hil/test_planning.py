@@ -112,3 +112,13 @@ def test_state_matches_vectorised_evaluate():
     tr = plan_hop(P).takeoff
     for t in np.linspace(tr.t0, tr.t_end, 37):
         assert tr.state(t) == pytest.approx(tuple(float(tr.evaluate(t, r)) for r in range(4)), abs=1e-9)
+
+
+def test_state_at_the_knots_and_outside_the_span():
+    """At an interior knot the next segment's start; before t0 and after t_end held at the ends."""
+    tr = plan_hop(P).takeoff
+    knot = tr.t0 + tr.durations[0]
+    assert tr.state(knot) == tuple(tr.segment(1).state(knot))
+    assert tr.state(tr.t0 - 1.0) == tr.state(tr.t0)
+    assert tr.state(tr.t_end + 1.0) == tr.state(tr.t_end) == tr.segment(1).state(tr.t_end)
+    assert tr.t_end == tr.t0 + sum(tr.durations) and tr.duration == sum(tr.durations)
