@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from hil.control import solve2_terms   # (imported here, not per call: 0.6 us a tick)
+
 if TYPE_CHECKING:
     from hil.config import Config
 
@@ -155,8 +157,6 @@ class LegModel:
     def joint_reference(self, P, V) -> tuple[tuple[float, float], tuple[float, float]]:
         """(q, qdot) of a foot position and velocity (x, z): q = IK(P), qdot = J(q)^-1 V, in plain
         floats (the control loop's call: inverse_kinematics + foot_jacobian + solve2 without numpy)."""
-        from hil.control import solve2_terms
-
         l1, l2 = self.l1_m, self.l2_m
         q = inverse_kinematics_terms(l1, l2, P[0], P[1])
         J = foot_jacobian_terms(l1, l2, q[0], q[1])
