@@ -219,23 +219,27 @@ class Trajectory:
             segments = self._segments
         except AttributeError:
             segments = self._build_segments()
-        for t_start, t_stop, T, polys, T_pow in segments:
+        for t_start, t_stop, T, polys, (T_sq, T_cube) in segments:
             if t < t_stop:
                 break                      # else the last segment, s clamped to its end
         s = (t - t_start) / T
         s = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
-        out = []
-        for c, T_r in zip(polys, T_pow):   # Horner on each derivative's coefficients
-            acc = 0.0
-            for cj in c:
-                acc = acc * s + cj
-            out.append(acc / T_r)
-        return out[0], out[1], out[2], out[3]
+        c0, c1, c2, c3 = polys              # Horner on each derivative's coefficients in s
+        z = zdot = zddot = zdddot = 0.0
+        for c in c0:
+            z = z * s + c
+        for c in c1:
+            zdot = zdot * s + c
+        for c in c2:
+            zddot = zddot * s + c
+        for c in c3:
+            zdddot = zdddot * s + c
+        return z, zdot / T, zddot / T_sq, zdddot / T_cube   # d^r/dt^r = d^r/ds^r / T^r
 
     def _build_segments(self) -> tuple:
         """Per segment, for `state` (built once): its start and end time, its duration T, the
-        coefficients in s of z and its first three derivatives (highest power first), and
-        T^r, r = 0..3 (d^r z / dt^r = d^r z / ds^r / T^r)."""
+        coefficients in s of z and its first three derivatives (highest power first), T^2 and
+        T^3."""
         n = self.order
         segments = []
         t_start = self.t0
@@ -244,7 +248,7 @@ class Trajectory:
             for r in range(4):
                 d = [c[j] * math.perm(j, r) for j in range(r, n + 1)]
                 polys.append(d[::-1] or [0.0])
-            segments.append((t_start, t_start + T, T, polys, tuple(T ** r for r in range(4))))
+            segments.append((t_start, t_start + T, T, polys, (T ** 2, T ** 3)))
             t_start += T
         segments = tuple(segments)
         object.__setattr__(self, "_segments", segments)
