@@ -80,12 +80,14 @@ class JointMove:
     def t_end(self) -> float:
         return self.paths[0].t_end
 
-    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(q_ref, qdot_ref) at t (held at q1 after the end)."""
-        q, qdot = np.empty(len(self.paths)), np.empty(len(self.paths))
-        for i, p in enumerate(self.paths):
-            q[i], qdot[i], _, _ = p.state(t)
-        return q, qdot
+    def reference(self, t: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(q_ref, qdot_ref) at t (held at q1 after the end), plain floats."""
+        q, qdot = [], []
+        for p in self.paths:
+            q_i, qdot_i, _, _ = p.state(t)
+            q.append(q_i)
+            qdot.append(qdot_i)
+        return tuple(q), tuple(qdot)
 
 
 def plan_move(q0: np.ndarray, q1: np.ndarray, qdot_max: float, min_s: float, t0: float,
@@ -96,13 +98,31 @@ def plan_move(q0: np.ndarray, q1: np.ndarray, qdot_max: float, min_s: float, t0:
     return JointMove(paths, np.asarray(q1, float).copy())
 
 
-def bounded_command(q_ref, qdot_ref, q_a, qdot_a, g, k_p, k_d, tau_max):
-    """(q_d, qdot_d, tau_ff) for the driver's law, its torque bounded by tau_max per joint:
+def bounded_command(q_ref, qdot_ref, q_a, qdot_a, g, k_p, k_d, tau_max: float):
+    """(q_d, qdot_d, tau_ff) for the driver's law, its torque bounded by tau_max at each joint:
     the feed-forward g(q) and the damping term get at most a quarter of the bound each, the
-    position term the rest (its error saturated)."""
+    position term the rest (its error saturated). Arrays (a number for all joints broadcast)."""
+    n = len(q_a)
+    per_joint = (np.broadcast_to(x, n).tolist() for x in (q_ref, qdot_ref, q_a, qdot_a, g, k_p, k_d))
+    return tuple(np.array(x) for x in bounded_command_terms(*per_joint, tau_max))
+
+
+def bounded_command_terms(q_ref, qdot_ref, q_a, qdot_a, g, k_p, k_d, tau_max: float):
+    """bounded_command in plain floats, one value per joint in each argument but tau_max;
+    k_p, k_d > 0 (hil.config checks them)."""
     quarter = 0.25 * tau_max
-    tau_ff = np.clip(g, -quarter, quarter)
-    qdot_d = qdot_a + np.clip(qdot_ref - qdot_a, -quarter / k_d, quarter / k_d)
-    left = tau_max - np.abs(tau_ff) - np.abs(k_d * (qdot_d - qdot_a))
-    q_d = q_a + np.clip(q_ref - q_a, -left / k_p, left / k_p)
-    return q_d, qdot_d, tau_ff
+    q_d, qdot_d, tau_ff = [], [], []
+    for q_r, qdot_r, q, qdot, g_i, kp, kd in zip(q_ref, qdot_ref, q_a, qdot_a, g, k_p, k_d):
+        t_ff = _clip(g_i, -quarter, quarter)
+        qdot_c = qdot + _clip(qdot_r - qdot, -quarter / kd, quarter / kd)
+        left = tau_max - abs(t_ff) - abs(kd * (qdot_c - qdot))
+        q_d.append(q + _clip(q_r - q, -left / kp, left / kp))
+        qdot_d.append(qdot_c)
+        tau_ff.append(t_ff)
+    return tuple(q_d), tuple(qdot_d), tuple(tau_ff)
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of one float: NaN in x or a bound gives NaN, lo > hi gives hi."""
+    x = x if x != x or x > lo else lo
+    return x if x != x or x < hi else hi

@@ -32,7 +32,7 @@ from functools import cached_property
 
 import numpy as np
 
-from hil.bringup import BringUpError, JointLimit, JointMove, bounded_command, check_pose, plan_move, start_pose
+from hil.bringup import BringUpError, JointLimit, JointMove, bounded_command_terms, check_pose, plan_move, start_pose
 from hil.control import LegCommand, LegData, LegReference, compliant_step, force_from_torque_terms
 from hil.hop import HopController, HopInfo
 from hil.planning import Knot, Trajectory, min_jerk, rest_to_rest_s
@@ -131,14 +131,12 @@ class RunSequence:
     def _move_step(self, t: float, data: LegData, F_hat):
         b, mv = self.bringup, self._move
         q_ref, qdot_ref = mv.reference(t)
-        q_d, qdot_d, tau_ff = bounded_command(q_ref, qdot_ref, data.q_a, data.qdot_a, data.g,
-                                              self.k_p_move, self.k_d_move, b.tau_max_Nm)
-        tau_ff = tuple(tau_ff.tolist())
-        cmd = LegCommand(tuple(q_d.tolist()), tuple(qdot_d.tolist()), tau_ff, self._k_p_move, self._k_d_move,
-                         tau_ff, (0.0, 0.0))
+        q_d, qdot_d, tau_ff = bounded_command_terms(q_ref, qdot_ref, data.q_a, data.qdot_a, data.g,
+                                                    self._k_p_move, self._k_d_move, b.tau_max_Nm)
+        cmd = LegCommand(q_d, qdot_d, tau_ff, self._k_p_move, self._k_d_move, tau_ff, (0.0, 0.0))
         info = self._info(data, F_hat, self.hop.model.foot_position_terms(q_ref))
-        err = np.abs(data.q_a - mv.q1)
         if t >= mv.t_end:
+            err = np.abs(np.subtract(data.q_a, mv.q1))
             if np.all(err <= b.pose_tolerance_rad):
                 self._begin_reach(t, data)
             elif t > mv.t_end + b.settle_timeout_s:

@@ -56,3 +56,26 @@ def test_the_drivers_torque_in_the_move_never_exceeds_the_bound(q_ref, qdot_ref,
     # inside the bound nothing is changed
     small = bounded_command(q_a + 0.01, qdot_a, q_a, qdot_a, np.zeros(2), k_p, k_d, tau_max)
     assert small[0] == pytest.approx(q_a + 0.01) and small[1] == pytest.approx(qdot_a)
+
+
+def test_bounded_command_terms_are_the_numpy_law_bit_for_bit():
+    """The plain-float bound (the tick's) gives numpy's floats, NaN where numpy gives NaN."""
+    from hil.bringup import bounded_command_terms
+
+    def numpy_law(q_ref, qdot_ref, q_a, qdot_a, g, k_p, k_d, tau_max):   # the array form it replaced
+        quarter = 0.25 * tau_max
+        tau_ff = np.clip(g, -quarter, quarter)
+        qdot_d = qdot_a + np.clip(qdot_ref - qdot_a, -quarter / k_d, quarter / k_d)
+        left = tau_max - np.abs(tau_ff) - np.abs(k_d * (qdot_d - qdot_a))
+        return q_a + np.clip(q_ref - q_a, -left / k_p, left / k_p), qdot_d, tau_ff
+
+    rng = np.random.default_rng(2)
+    k_p, k_d, tau_max = np.array([300.0, 250.0]), np.array([12.0, 9.0]), 150.0
+    for k in range(300):
+        args = [rng.normal(0, s, 2) for s in (1.0, 10.0, 1.0, 10.0, 100.0)]
+        if k % 10 == 0:
+            args[k // 10 % 5][k % 2] = np.nan
+        ref = [x.tolist() for x in numpy_law(*args, k_p, k_d, tau_max)]
+        got = bounded_command_terms(*(tuple(x.tolist()) for x in args), (300.0, 250.0), (12.0, 9.0), tau_max)
+        np.testing.assert_array_equal(got, ref)
+        np.testing.assert_array_equal(bounded_command(*args, k_p, k_d, tau_max), ref)
