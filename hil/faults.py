@@ -712,9 +712,9 @@ def _hook(c: Case, cfg, tap: BusTap, fired: dict) -> Callable | None:
             raise RuntimeError(f"injected controller exception at cycle {cycle} (fault matrix)")
         if c.hook == "limit":
             fired["cycle"] = cycle        # sent at this cycle's end (hil.run): refused there
-            tau = cmd.tau_ff.copy()
+            tau = list(cmd.tau_ff)        # a LegCommand's pairs are tuples of floats
             tau[knee] = 1.5 * tau_max
-            return dataclasses.replace(cmd, tau_ff=tau)
+            return dataclasses.replace(cmd, tau_ff=tuple(tau))
         if c.hook == "error-frame":
             fired["cycle"] = cycle + 1    # on the bus when the next cycle starts
             tap.send_error_frame()
