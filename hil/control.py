@@ -32,7 +32,7 @@ import numpy as np
 
 from hil.config import G
 
-Z_HAT = np.array([0.0, 1.0])
+Z_HAT = (0.0, 1.0)         # the world's up, in the x-z plane
 ZERO_G = (0.0, 0.0)        # g(q) left out (in flight the links fall with the body)
 
 Pair = tuple[float, float]
@@ -122,7 +122,7 @@ def joint_torque(J: np.ndarray, F: np.ndarray, g: np.ndarray | float = 0.0) -> n
 def joint_torque_terms(J: Rows, F: Pair, g: Pair = ZERO_G) -> Pair:
     """joint_torque in plain floats (J by rows). J^T F is numpy's product all the same: its BLAS
     fuses each multiply-add (FMA), which the floats' a*b + c*d would round apart (an ulp, in
-    about half the cases)."""
+    about 4 cases of 10)."""
     JtF_1, JtF_2 = np.dot(F, J).tolist()       # F J = J^T F
     return -JtF_1 + g[0], -JtF_2 + g[1]
 
@@ -200,7 +200,7 @@ def stiff_step(data: LegData, ref: LegReference, q_d: Pair, qdot_d: Pair,
     the landing with it; "stiff-buffered" tracks the P4 -> P5 landing buffer with it."""
     if ref.stance:
         mg = m * (G + ref.a_d)
-        F = (mg * 0.0, mg * 1.0)      # m (g + a_d) z_hat
+        F = (mg * Z_HAT[0], mg * Z_HAT[1])      # m (g + a_d) z_hat
     else:
         F = (0.0, 0.0)
     tau_d = joint_torque_terms(data.J, F, data.g if ref.stance else ZERO_G)
