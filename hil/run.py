@@ -292,11 +292,8 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                         for i, x in enumerate(tau_hat):
                             if not abs(x) <= peak_tau_hat[i]:    # NaN too, as np.maximum
                                 peak_tau_hat[i] = abs(x)
-                        J = model.foot_jacobian(q_a)
-                        P_a = model.foot_position(q_a)
-                        qdot_arr = np.array(qdot_a)
-                        data = LegData(t, np.array(q_a), qdot_arr, np.array(tau_meas), np.array(tau_hat), P_a,
-                                       J @ qdot_arr, J, new, model.gravity_torques(q_a))
+                        P_a, V_a, J, g = model.leg_state(q_a, qdot_a)
+                        data = LegData(t, q_a, qdot_a, tau_meas, tau_hat, P_a, V_a, J, new, g)
                         cmd, info = seq.step(t, data)
                         if fault_hook is not None:
                             cmd = fault_hook(clock.k - 1, t, cmd)
@@ -304,8 +301,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                             if tel:
                                 tel.event(t, clock.k - 1, info.phase, f"phase {info.phase}")
                             phase = info.phase
-                        cmds = list(map(JointCommand, cmd.q_d.tolist(), cmd.qdot_d.tolist(), cmd.k_pq.tolist(),
-                                        cmd.k_dq.tolist(), cmd.tau_ff.tolist()))
+                        cmds = list(map(JointCommand, cmd.q_d, cmd.qdot_d, cmd.k_pq, cmd.k_dq, cmd.tau_ff))
                         sent = (cmd.q_d, cmd.qdot_d, cmd.tau_ff, cmd.k_pq, cmd.k_dq)
                         compute_us = clock.done()
                         final = seq.done or (max_cycles is not None and clock.stats.cycles >= max_cycles)
@@ -363,10 +359,10 @@ def _row(t, clock: Clock, info, cmd, data: LegData, motor_stats, compute_us: flo
         missing += s.missing
         late += s.late
     st = clock.stats
-    P_d, P_a, F = info.P_d, data.P_a, cmd.F
-    row += [float(P_d[0]), float(P_d[1]), float(P_a[0]), float(P_a[1]), float(F[0]), float(F[1]),
-            float(info.F_hat[1]), float(info.z_d), float(info.zdot_d), float(info.zddot_d),
-            float(info.z_hat), float(info.zdot_hat), missing, late,
+    row += info.P_d
+    row += data.P_a
+    row += cmd.F
+    row += [info.F_hat[1], info.z_d, info.zdot_d, info.zddot_d, info.z_hat, info.zdot_hat, missing, late,
             st.late_us[-1] if st.late_us else 0.0, compute_us, st.overruns]
     return row
 
