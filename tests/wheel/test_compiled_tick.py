@@ -1,0 +1,70 @@
+"""A wheel's compiled control tick (CMakeLists.txt, HIL_COMPILE_TICK): `pip wheel .` builds it,
+every module on the list is an extension module there, and a lockstep hop (controller, codec,
+emulator) run on it gives the editable install's results bit for bit (the modules are compiled
+in Cython's pure-Python mode: every value stays a Python object, every operation the
+interpreter's). It builds a whole wheel (the physics kernel too): about 2 minutes.
+"""
+
+from __future__ import annotations
+
+import importlib.machinery
+import math
+import pickle
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RUNS = Path(__file__).with_name("tick_runs.py")
+
+
+def tick_modules() -> list[str]:
+    """HIL_TICK_MODULES of CMakeLists.txt, as module names."""
+    m = re.search(r"set\(HIL_TICK_MODULES\s+([^)]*)\)", (ROOT / "CMakeLists.txt").read_text())
+    assert m, "CMakeLists.txt: no set(HIL_TICK_MODULES ...)"
+    return [p.removesuffix(".py").replace("/", ".") for p in m[1].split()]
+
+
+def same(a, b) -> bool:
+    """Equal, NaN equal to NaN, floats bit for bit (0.0 and -0.0 differ)."""
+    if isinstance(a, float) and isinstance(b, float):
+        return (math.isnan(a) and math.isnan(b)) or (a == b and math.copysign(1, a) == math.copysign(1, b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and a == b
+
+
+def run(tmp: Path, name: str, prefix: Path | None, modules: list[str]) -> dict:
+    out = tmp / f"{name}.pkl"
+    subprocess.run([sys.executable, str(RUNS), str(out), str(prefix or ""), ",".join(modules)],
+                   check=True, timeout=600)
+    return pickle.loads(out.read_bytes())
+
+
+def test_the_wheels_compiled_tick_gives_the_same_hop(tmp_path):
+    modules = tick_modules()
+    assert "hil.run" in modules and "sim_backend.server" in modules and "drivers.bus" in modules
+    for m in modules:
+        assert (ROOT / (m.replace(".", "/") + ".py")).is_file(), f"CMakeLists.txt HIL_TICK_MODULES: no {m}"
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)],
+                   check=True, timeout=1200, stdin=subprocess.DEVNULL)
+    (wheel,) = wheels.glob("hil-*.whl")
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(wheel)],
+                   check=True, timeout=300)
+
+    pure = run(tmp_path, "pure", None, modules)
+    compiled = run(tmp_path, "compiled", site, modules)
+    ext = tuple(importlib.machinery.EXTENSION_SUFFIXES)
+    for m in modules:
+        assert pure["files"][m].endswith(".py"), f"the editable install runs {m} from {pure['files'][m]}"
+        assert compiled["files"][m].endswith(ext), f"the wheel's {m} is not compiled: {compiled['files'][m]}"
+        assert compiled["files"][m].startswith(str(site))
+    for i, (p, c) in enumerate(zip(pure["runs"], compiled["runs"])):
+        for part, a, b in zip(("summary", "telemetry", "truth"), p, c):
+            assert same(a, b), f"run {i}: the compiled tick's {part} differs from the editable install's"
+    assert pure["runs"][0][0]["hops_completed"] == 1 and pure["runs"][1][0]["hops_completed"] == 2

@@ -1,0 +1,46 @@
+"""Run by test_compiled_tick.py in a child process: the lockstep hop of two configs (the sweep's
+single run: controller, codec and emulator in this process), and which of the control tick's
+modules are compiled; pickled to argv[1].
+
+    python tick_runs.py OUT [PREFIX]
+
+PREFIX: a directory holding an installed wheel (pip install --target), imported instead of the
+editable install (its import hook taken off sys.meta_path).
+"""
+
+from __future__ import annotations
+
+import importlib
+import pickle
+import sys
+
+TIMING = ("compute_us", "cycle_us", "bus_us", "cycle_lateness_us", "held_s")   # wall-clock columns
+
+
+def _without_timing(d):
+    if not isinstance(d, dict):
+        return d
+    return {k: _without_timing(v) for k, v in d.items() if k not in TIMING}
+
+
+def main(out: str, prefix: str | None, modules: list[str]) -> None:
+    if prefix:
+        sys.meta_path[:] = [f for f in sys.meta_path if "_editable" not in type(f).__module__]
+        sys.path.insert(0, prefix)
+    from hil.config import load_config
+    from hil.sweep.run import run_config, simulate
+    from sim_backend.inprocess import InProcess
+
+    files = {m: importlib.import_module(m).__file__ for m in modules}
+    runs = []
+    for values, seed, hops in (({}, 1, 1),
+                               ({"emulator.plant.links.body.mass_scale": 1.1, "hop.v1_m_s": 1.9}, 3, 2)):
+        cfg = run_config(load_config(), values, seed=seed, emulator=InProcess)
+        res, log, truth = simulate(cfg, hops=hops, emulator=InProcess)
+        runs.append((_without_timing(res.summary), _without_timing(log), truth))
+    with open(out, "wb") as f:
+        pickle.dump({"files": files, "runs": runs}, f)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 and sys.argv[2] else None, sys.argv[3].split(","))
