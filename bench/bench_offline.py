@@ -5,6 +5,9 @@ CPU time, best of N runs (the machine's noise only slows a run).
 
     .venv/bin/python bench/bench_offline.py [--repeat N]
 
+It runs whichever build is installed: an editable install's pure Python, or a wheel's compiled
+tick (CMakeLists.txt HIL_COMPILE_TICK; about 1.5x faster); the first line says which.
+
 The timers cost about 0.3 us each, five of them a tick, and are counted in their parts.
 """
 
@@ -62,8 +65,9 @@ def main(argv=None) -> int:
              "MotorBus send + collect, the emulator's share out": us["send"] - us["emulator"] + us["collect"],
              "the loop around them (hil.run: readings, Kalman, kinematics, links, telemetry)":
                  loop - us["controller"] - us["send"] - us["collect"]}
+    from hil.benchmark import tick_build
     print(f"{n} ticks, {cpu:.2f} s CPU: {loop:.1f} us a tick, {1e3 / loop:.1f}x real time at 1 kHz "
-          f"(the emulator's settle after the run included)")
+          f"(the emulator's settle after the run included); {tick_build()}")
     for k, v in parts.items():
         print(f"  {v:6.1f} us  {k}")
     return 0

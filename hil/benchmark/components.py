@@ -97,6 +97,9 @@ def offline_speed(cfg, quick: bool, emulator) -> dict:
         _, _, truth = simulate(cfg, hops=1, emulator=emulator)
         cpu = time.process_time() - t0
         best = max(best, len(truth["t_s"]) / cfg.control.rate_Hz / cpu)
+    from hil.benchmark import tick_build
+
     return {"component": "offline emulated hop, one hil sweep run (hil.run's loop: MotorBus on SimBus, "
-                         "codec, Kalman, hop sequence, telemetry; logs in memory; CPU time)", "value": best,
+                         f"codec, Kalman, hop sequence, telemetry; logs in memory; CPU time; {tick_build()})",
+            "value": best,
             "unit": "x real time", "reference": "target >= 20x (issue 16)", "reference_value": 20.0}

@@ -17,7 +17,6 @@ import json
 import math
 import sys
 
-import numpy as np
 
 
 def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> dict:
@@ -32,8 +31,8 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
     n = len(cfg.joints)
     kf = kalman_from_config(cfg, period)
     clock = Clock(period)
-    kp = np.array([min(20.0, j.kp_max_Nm_per_rad) for j in cfg.joints])
-    kd = np.array([min(0.5, j.kd_max_Nm_s_per_rad) for j in cfg.joints])
+    kp = tuple(min(20.0, j.kp_max_Nm_per_rad) for j in cfg.joints)     # plain floats, as hil.run's tick
+    kd = tuple(min(0.5, j.kd_max_Nm_s_per_rad) for j in cfg.joints)
     cycles = int(round(duration_s / period))
     error = None
     with MotorBus(cfg.motor_specs(channel_map), interface=interface,
@@ -41,9 +40,8 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
                   reply_timeout_s=cfg.control.reply_timeout_s) as bus:
         read_pose(bus)             # as hil.run: every motor heard (50 ms windows) before enabling
         states = bus.enable()
-        q0 = np.array([s.q_rad for s in states])
-        zeros = np.zeros(n)
-        kp_list, kd_list, zeros_list = kp.tolist(), kd.tolist(), [0.0] * n
+        q0 = tuple(s.q_rad for s in states)
+        zeros = (0.0,) * n
         in_force = sent = last = (q0, zeros, zeros, zeros, zeros)
         kf.reset(zeros)
         cmds = None
@@ -58,9 +56,10 @@ def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> di
                     q, qdot, tau, fresh = measured(states, n)
                     kf.step(driver_law_torque(*in_force, q, qdot), tau, fresh)
                     w = 2 * math.pi * 0.5
-                    q_d = q0 + 0.5 * math.sin(w * t)
-                    qdot_d = np.full(n, 0.5 * w * math.cos(w * t))
-                    cmds = list(map(JointCommand, q_d.tolist(), qdot_d.tolist(), kp_list, kd_list, zeros_list))
+                    dq, qdot = 0.5 * math.sin(w * t), 0.5 * w * math.cos(w * t)
+                    q_d = tuple(q + dq for q in q0)
+                    qdot_d = (qdot,) * n
+                    cmds = list(map(JointCommand, q_d, qdot_d, kp, kd, zeros))
                     sent = (q_d, qdot_d, zeros, kp, kd)
                     clock.done()
                     bus.send(cmds, cfg.control.reply_timeout_s)
