@@ -78,8 +78,9 @@ install(TARGETS _kernel LIBRARY DESTINATION sim_backend)
 # offline loop runs about 1.5x faster (bench/bench_offline.py). An editable install does not:
 # there the package's .py files are what runs, so an edit takes effect without a rebuild (the
 # compiled module would shadow it). -DHIL_COMPILE_TICK=ON|OFF overrides either
-# (pip install -C cmake.define.HIL_COMPILE_TICK=OFF .). The list is docs/design.md's
-# "Speed"; a module not on it runs as Python, as does everything when this is off.
+# (pip install -C cmake.define.HIL_COMPILE_TICK=OFF .). Why: docs/design.md, "Speed". A module
+# not on the list runs as Python, as does everything when this is off; tests/wheel/ checks a
+# wheel's hop against the editable install's, bit for bit.
 if(SKBUILD_STATE STREQUAL "wheel")
   set(_hil_compile_tick_default ON)
 else()
