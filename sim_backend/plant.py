@@ -149,6 +149,9 @@ class Plant:
             self._model, self._data, self._stops = self._free, self._free_data, self._stops_free
             self._q, self._v = self._x, self._xdot
             self._jidx = self.leg.q_index
+        # the joints' coordinates as one slice where they are consecutive (q, qdot: one copy)
+        j = list(self._jidx)
+        self._jslice = slice(j[0], j[-1] + 1) if j and j == list(range(j[0], j[-1] + 1)) else None
         self._tau = np.zeros(self._model.nv)
         self._foot = self._model.getFrameId(self.cfg.robot.foot_frame) if self.has_foot else None
         k = self._kernels.get(self.held)
@@ -190,12 +193,12 @@ class Plant:
     @property
     def q(self) -> list[float]:
         q = self._q.tolist()
-        return [q[i] for i in self._jidx]
+        return q[self._jslice] if self._jslice is not None else [q[i] for i in self._jidx]
 
     @property
     def qdot(self) -> list[float]:
         v = self._v.tolist()
-        return [v[i] for i in self._jidx]
+        return v[self._jslice] if self._jslice is not None else [v[i] for i in self._jidx]
 
     q_joint = q            # joint-map order, plain floats
     qdot_joint = qdot
@@ -269,6 +272,11 @@ class Plant:
     @property
     def contact(self) -> bool:
         return bool(self._out[2])
+
+    def foot_forces(self) -> tuple[float, float, bool, float]:
+        """``(grf_x_N, grf_z_N, contact, grf_z_peak_N)`` in one read (the truth row)."""
+        grf_x, grf_z, contact, grf_z_peak = self._out.tolist()
+        return grf_x, grf_z, bool(contact), grf_z_peak
 
     def run(self, n: int, dt_s: float) -> None:
         """``n`` physics steps of ``dt_s`` with the motor table's devices driving the joints."""

@@ -144,6 +144,10 @@ class Emulator:
             self.truth = truth_log.begin(cols) if hasattr(truth_log, "begin") else open_truth_log(truth_log, cols)
         # the rig (a crane) lets go once the leg carries this much of the whole weight
         self._release_N = em.rig_release_load_fraction * self.plant.weight_N
+        # the truth row's motor columns: device i is the motor table's row i
+        f = self.plant.fields
+        self._truth_rows = [memoryview(r) for r in self.plant.motor_table]
+        self._truth_fields = (f["tau"], f["tau_em_joint"], f["tau_peak"])
         self.t_s = 0.0
         self.stats = EmulatorStats()
         self.finished = False          # an exit fault has fired
@@ -191,26 +195,28 @@ class Emulator:
         when it arrived, for scheduling a delayed reply (real time: finer than the period);
         default the emulated time."""
         ch = channel if channel is not None else self.channels[0]
-        self._heard_on_wire(ch, arbitration_id, data, is_remote,
-                            self.t_s if t_now_s is None else t_now_s)
-        dev = self.route(arbitration_id, ch)
+        if self.wires:
+            self._heard_on_wire(ch, arbitration_id, data, is_remote,
+                                self.t_s if t_now_s is None else t_now_s)
+        key = (ch, arbitration_id)
+        dev = self._route.get(key)         # route()
+        stats = self.stats
         if dev is None:
-            self.stats.unknown_id += 1
+            stats.unknown_id += 1
             return []
         out: list[Out] = []
         if self.lockstep:
-            key = (ch, arbitration_id)
             if len(self._heard) == len(self.devices) and key in self._seen_ids:
-                out.extend(self.advance())
+                out = self.advance()       # a list of its own
                 if self.finished:          # the process ends at the exit time: no answer
                     return out
             self._heard.add(dev.index)
             self._seen_ids.add(key)
-        self.stats.frames_in += 1
+        stats.frames_in += 1
         bad = dev.malformed
         replies = dev.receive(arbitration_id, bytes(data), is_remote, self.t_s)
         if dev.malformed != bad:
-            self.stats.malformed += 1
+            stats.malformed += 1
         t_now = self.t_s if t_now_s is None else t_now_s
         for aid, payload in replies:
             self._emit(out, dev, Out(dev.channel, aid, payload), t_now, reply=True)
@@ -218,8 +224,8 @@ class Emulator:
 
     def _heard_on_wire(self, channel: str, arbitration_id: int, data: bytes | bytearray,
                        is_remote: bool, t_end_s: float) -> None:
-        """Another node's frame occupied the wire until it arrived. (A remote frame's DLC does
-        not reach ``handle``: it counts as 0.)"""
+        """Another node's frame occupied the wire until it arrived (``handle`` calls it only
+        where there are wires). (A remote frame's DLC does not reach ``handle``: it counts as 0.)"""
         wire = self.wires.get(channel)
         if wire is not None and 0 <= arbitration_id < 1 << 29:
             wire.heard(t_end_s, self._bit_times(wire, channel, arbitration_id, data, is_remote))
@@ -236,16 +242,17 @@ class Emulator:
 
     def _emit(self, out: list[Out], dev: Device, frame: Out, t_now: float, reply: bool) -> None:
         fate = self.faults.reply_fate(dev.joint, self.t_s) if self.faults else 0.0
+        stats = self.stats
         if fate is None:
-            self.stats.dropped += 1
+            stats.dropped += 1
             return
         if reply:
-            self.stats.replies_out += 1
+            stats.replies_out += 1
         else:
-            self.stats.cyclic_out += 1
+            stats.cyclic_out += 1
         if fate > 0.0:
-            self.stats.delayed += 1
-        wire = self.wires.get(frame.channel)
+            stats.delayed += 1
+        wire = self.wires.get(frame.channel) if self.wires else None
         if wire is not None:               # else no wire modelled: the frame goes at once
             bits = self._bit_times(wire, frame.channel, frame.arbitration_id, frame.data)
             if self.timed:
@@ -310,42 +317,47 @@ class Emulator:
 
     def advance(self) -> list[Out]:
         """Simulate one control period; the frames that fall due in it."""
-        plant, devs = self.plant, self.devices
+        plant, devs, stats, faults = self.plant, self.devices, self.stats, self.faults
         plant.run(self.substeps, self.dt_s)   # motors + leg, the devices' rows (kernel.cpp)
-        self.t_s = t = (self.stats.periods + 1) * self.period_s
-        self.stats.periods += 1
+        self.t_s = t = (stats.periods + 1) * self.period_s
+        stats.periods += 1
         self._heard.clear()
         self._seen_ids.clear()
-        if self.faults:
-            self.faults.apply(devs, t)
+        if faults:
+            faults.apply(devs, t)
         out: list[Out] = self.due(t)
+        period = self.period_s
         for d in devs:
-            for aid, payload in d.tick(t, self.period_s):
+            for aid, payload in d.tick(t, period):
                 self._emit(out, d, Out(d.channel, aid, payload), t, reply=False)
         if plant.held and plant.grf_z_N >= self._release_N:   # the leg carries the body
             plant.release()
-            self.stats.released_at_s = t
+            stats.released_at_s = t
         if self.truth is not None:
             self.truth.write(self.truth_row())
-        if self.faults and self.faults.exit_due(t):
+        if faults and faults.exit_due(t):
             self.finished = True
         return out
 
     def truth_row(self) -> list:
+        """The truth log's row now (``truth.columns``' order)."""
         p = self.plant
-        f, table = p.fields, p.motor_table            # device i is the table's row i
+        rows, (i_tau, i_em, i_peak) = self._truth_rows, self._truth_fields
         row: list = [self.t_s]
         if p.has_body:
-            row += [p.z, p.zdot]
-        row += p.q_joint + p.qdot_joint + table[:, f["tau"]].tolist()
+            row += (p.z, p.zdot)
+        row += p.q_joint
+        row += p.qdot_joint
+        row += [r[i_tau] for r in rows]
         if p.has_foot:
-            row += [p.grf_z_N, p.grf_x_N, int(p.contact)]
+            grf_x, grf_z, contact, grf_z_peak = p.foot_forces()
+            row += (grf_z, grf_x, int(contact))
         if p.has_body:
             row.append(int(p.held))
-        row += table[:, f["tau_em_joint"]].tolist()
-        row += table[:, f["tau_peak"]].tolist()     # the period's peaks, from every physics substep
+        row += [r[i_em] for r in rows]
+        row += [r[i_peak] for r in rows]     # the period's peaks, from every physics substep
         if p.has_foot:
-            row.append(p.grf_z_peak_N)
+            row.append(grf_z_peak)
         return row
 
     def close(self) -> None:

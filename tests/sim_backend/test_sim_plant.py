@@ -190,3 +190,18 @@ def test_a_state_that_is_not_finite_stops_the_step_with_its_name(leg_cfg):
     p.step([0.0, 0.0])
     with pytest.raises(PlantDiverged, match=r"not finite after substep 1: q\[\d\] = .*emulated t = 0\.0002 s"):
         p.step([float("nan"), 0.0])
+
+
+def test_joint_state_and_foot_forces_read_the_model_state(leg_cfg):
+    """q_joint / qdot_joint are the model's coordinates in joint-map order (one slice where they
+    are consecutive, else one by one: both give the same lists), foot_forces the properties."""
+    p = Plant(leg_cfg)
+    for held in (True, False):
+        if not held:
+            p.release()
+        p.step([1.0, -2.0])
+        q, v = p._q.tolist(), p._v.tolist()
+        assert p.q_joint == [q[i] for i in p._jidx] and p.qdot_joint == [v[i] for i in p._jidx]
+        p._jslice = None                          # the general path (a joint map out of model order)
+        assert p.q_joint == [q[i] for i in p._jidx] and p.qdot_joint == [v[i] for i in p._jidx]
+        assert p.foot_forces() == (p.grf_x_N, p.grf_z_N, p.contact, p.grf_z_peak_N)
