@@ -121,8 +121,9 @@ class Device:
         self._row = row
         # the per-frame / per-period paths index the row directly (a Slot costs a call)
         (self._i_q, self._i_qdot, self._i_t_em, self._i_i2, self._i_tmax, self._i_steps,
-         self._i_stuck, self._i_v_est) = (fields[n] for n in ("q", "qdot", "t_em", "i2_sum", "t_abs_max",
-                                                              "steps", "stuck", "v_est"))
+         self._i_stuck, self._i_v_est, self._i_p_zero, self._i_mode) = (
+            fields[n] for n in ("q", "qdot", "t_em", "i2_sum", "t_abs_max", "steps", "stuck",
+                                "v_est", "p_zero", "mode"))
         self.spec = spec
         self.joint = spec.joint
         self.channel = spec.channel
@@ -134,6 +135,7 @@ class Device:
         self._v_per_qdot = jm.to_motor(0.0, 1.0, 0.0, 0.0, 0.0)[1]
         self._tau_per_t = jm.to_joint(0.0, 0.0, 1.0)[2]
         self.kt_out_Nm_per_A = float(actuator.torque_constant_Nm_per_A * actuator.internal_gear_ratio)
+        self._kt2 = self.kt_out_Nm_per_A ** 2     # I^2 = t_em^2 / kt^2 (tick's thermal model)
         self.p_step_rad = TWO_PI / (2 ** em.encoder_bits * actuator.internal_gear_ratio)
         self._inv_step = 1.0 / self.p_step_rad
         lag, vf = float(drive.current_lag_s), float(drive.velocity_filter_s)
@@ -173,7 +175,7 @@ class Device:
     # --- conversions and readings ------------------------------------------------------------
 
     def p_motor(self, q: float) -> float:
-        return q * self._p_per_q + self._p_at_q0 - self.p_zero_rad
+        return q * self._p_per_q + self._p_at_q0 - self._r[self._i_p_zero]
 
     def encoder(self) -> tuple[float, float]:
         """What the driver's encoder says now: (p, v), motor side, after set-zero."""
@@ -227,7 +229,7 @@ class Device:
         r = self._r
         steps = r[self._i_steps]
         if steps:
-            i2 = r[self._i_i2] / steps / (self.kt_out_Nm_per_A ** 2)
+            i2 = r[self._i_i2] / steps / self._kt2
             power_W = self._r_w * i2
             self.temperature_C += dt_s * (self._ambient_C + self._r_th * power_W
                                           - self.temperature_C) / self._tau_th
@@ -281,6 +283,7 @@ class MitDevice(Device):
                  fields: dict[str, int] | None = None, drive: "Drive | None" = None) -> None:
         super().__init__(spec, actuator, em, index, physics_dt_s, row, fields, drive)
         self.ranges, self.dlc, self.layout = mit.spec_options(spec)   # ValueError naming the key
+        self._damiao = self.layout is ReplyLayout.DAMIAO   # its clear-error frame, its reply
         self.motor_id = int(spec.motor_id)
         self.master_id = int(spec.master_id)
         self.motor_mode = False
@@ -296,7 +299,7 @@ class MitDevice(Device):
         return self.motor_mode
 
     def code(self, name: str) -> int:
-        return (DAMIAO_CODES if self.layout is ReplyLayout.DAMIAO else MIT_CODES)[name]
+        return (DAMIAO_CODES if self._damiao else MIT_CODES)[name]
 
     def set_error(self, code: int) -> None:
         self.error = int(code)
@@ -304,7 +307,7 @@ class MitDevice(Device):
 
     def sync_mode(self) -> None:
         # t = kp (p_des - p) + kd (v_des - v) + t_ff in motor mode without error, else none
-        self._mode = self.MODE_MIT if self.motor_mode and not self.error else self.MODE_OFF
+        self._r[self._i_mode] = self.MODE_MIT if self.motor_mode and not self.error else self.MODE_OFF
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
         out = super().tick(t_s, dt_s)
@@ -318,8 +321,7 @@ class MitDevice(Device):
         if is_remote:
             return []
         try:
-            cmd = mit.unpack_command(data, self.ranges, arbitration_id,
-                                     clear_error=self.layout is ReplyLayout.DAMIAO)
+            cmd = mit.unpack_command(data, self.ranges, arbitration_id, clear_error=self._damiao)
         except FrameError:
             self.malformed += 1
             return []
@@ -339,7 +341,7 @@ class MitDevice(Device):
             if self.forced_error is None:
                 self.error = 0
         if not self.motor_mode or self.error:
-            self.t_em_Nm = 0.0
+            self._r[self._i_t_em] = 0.0
         self.sync_mode()
         return [self.reply()]
 
@@ -371,7 +373,7 @@ class MitDevice(Device):
     def reply(self) -> Reply:
         p, v, t = self.reading()
         temp = self.temperature_C
-        if self.layout is ReplyLayout.DAMIAO:
+        if self._damiao:
             status = self.error if self.error else (1 if self.motor_mode else 0)
             return self.master_id, mit.pack_reply(self.motor_id, p, v, t, temp, status, self.ranges,
                                                   self.dlc, self.layout, temp)
