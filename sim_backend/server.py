@@ -42,6 +42,7 @@ import ctypes
 import gc
 import heapq
 import math
+import operator
 import selectors
 import statistics
 import threading
@@ -144,10 +145,12 @@ class Emulator:
             self.truth = truth_log.begin(cols) if hasattr(truth_log, "begin") else open_truth_log(truth_log, cols)
         # the rig (a crane) lets go once the leg carries this much of the whole weight
         self._release_N = em.rig_release_load_fraction * self.plant.weight_N
-        # the truth row's motor columns: device i is the motor table's row i
-        f = self.plant.fields
-        self._truth_rows = [memoryview(r) for r in self.plant.motor_table]
-        self._truth_fields = (f["tau"], f["tau_em_joint"], f["tau_peak"])
+        # the truth row's motor columns in one read of the motor table (device i is its row i):
+        # every device's tau, then tau_em, then tau_peak
+        f, n = self.plant.fields, len(self.devices)
+        self._table = memoryview(self.plant.motor_table)
+        self._truth_motors = operator.itemgetter(*[(i, f[c]) for c in ("tau", "tau_em_joint", "tau_peak")
+                                                   for i in range(n)])
         self.t_s = 0.0
         self.stats = EmulatorStats()
         self.finished = False          # an exit fault has fired
@@ -342,20 +345,19 @@ class Emulator:
     def truth_row(self) -> list:
         """The truth log's row now (``truth.columns``' order)."""
         p = self.plant
-        rows, (i_tau, i_em, i_peak) = self._truth_rows, self._truth_fields
+        motors, n = self._truth_motors(self._table), len(self.devices)   # tau..., tau_em..., tau_peak...
         row: list = [self.t_s]
         if p.has_body:
             row += (p.z, p.zdot)
         row += p.q_joint
         row += p.qdot_joint
-        row += [r[i_tau] for r in rows]
+        row += motors[:n]
         if p.has_foot:
             grf_x, grf_z, contact, grf_z_peak = p.foot_forces()
             row += (grf_z, grf_x, int(contact))
         if p.has_body:
             row.append(int(p.held))
-        row += [r[i_em] for r in rows]
-        row += [r[i_peak] for r in rows]     # the period's peaks, from every physics substep
+        row += motors[n:]       # tau_em, then the period's peaks (from every physics substep)
         if p.has_foot:
             row.append(grf_z_peak)
         return row
