@@ -57,7 +57,7 @@ from drivers.canbits import arbitration_key, bit_times, frame_bits
 from drivers.motor import JointCommand, JointMap, JointState
 from drivers.protocols import mit
 from drivers.protocols.base import Frame
-from drivers.rawio import FrameIO, RawFrame, frame_io
+from drivers.rawio import FrameIO, frame_io
 from hil.config import Config
 from sim_backend.config import emulator_config
 from sim_backend.faults import Fault, Faults
@@ -71,11 +71,19 @@ TIMING_SAMPLES = 100_000   # reply latencies kept for the p50: the last 50 s of 
 
 
 class Out(NamedTuple):
-    """One frame the emulator sends: on which channel, which id, which bytes."""
+    """One frame the emulator sends: on which channel, which id, which bytes. It reads as a
+    received frame too (``drivers.rawio.FrameIO.recv``'s fields: ``SimIO`` hands it over)."""
 
     channel: str
     arbitration_id: int
     data: bytes
+
+    is_error_frame = False
+    is_remote_frame = False
+
+    @property
+    def is_extended_id(self) -> bool:
+        return self.arbitration_id > 0x7FF
 
 
 @dataclass
@@ -564,8 +572,7 @@ class SimIO(FrameIO):
 
     def recv(self, timeout: float):
         if self._rx:
-            f = self._rx.popleft()
-            return RawFrame(f.arbitration_id, f.data, False, f.arbitration_id > 0x7FF, False)
+            return self._rx.popleft()   # an Out: the received frame's fields (RawFrame's)
         return None
 
 

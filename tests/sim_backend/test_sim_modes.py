@@ -15,7 +15,7 @@ from drivers.bus import MotorBus
 from drivers.motor import JointCommand, JointMap
 from drivers.protocols import mit
 from hil.config import G
-from sim_backend.server import Emulator, EmulatorThread, Offline, SimBus
+from sim_backend.server import Emulator, EmulatorThread, Offline, Out, SimBus
 from sim_backend.truth import columns
 from sim_backend.config import emulator_config
 
@@ -132,6 +132,28 @@ def test_motorbus_runs_on_the_emulator_through_simbus(leg_cfg):
         assert [s.q_rad for s in states] == pytest.approx(emu.plant.q_joint, abs=0.02)
         assert not emu.plant.held
         assert bus.stats["knee"].missing == 0
+    emu.close()
+
+
+def test_simio_hands_the_replies_over_as_received_frames(leg_cfg):
+    """SimIO (drivers.rawio.frame_io on a SimBus) returns the emulator's Out frames: they carry
+    the fields FrameIO.recv promises (a RawFrame's), standard ids, no error or remote frame."""
+    from drivers.rawio import RawFrame, frame_io
+    from drivers.protocols.base import Frame
+
+    emu = Emulator(leg_cfg)
+    bus = SimBus.factory(emu)(emu.channels[0])
+    fio = frame_io(bus)
+    assert fio.kind == "sim-raw"
+    spec = emu.specs[0]
+    fio.send(Frame(spec.motor_id, mit.Special.ENTER_MOTOR_MODE.frame), None)
+    f = fio.recv(0.0)
+    assert fio.recv(0.0) is None
+    assert f == Out(spec.channel, spec.master_id, f.data) and f.data[0] == spec.motor_id
+    assert (f.arbitration_id, f.data, f.is_error_frame, f.is_extended_id, f.is_remote_frame) == tuple(
+        RawFrame(spec.master_id, f.data, False, False, False))
+    assert Out(spec.channel, 0x800, b"").is_extended_id
+    bus.shutdown()
     emu.close()
 
 
