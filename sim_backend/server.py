@@ -146,6 +146,7 @@ class Emulator:
         self.fd_channels = frozenset(d.channel for d in self.devices if getattr(d, "fd", False))
         joints = [d.joint for d in self.devices]
         self.faults = faults if isinstance(faults, Faults) else Faults(faults, joints, em.seed)
+        self._faulty = bool(self.faults)    # any fault at all (fixed for the run)
         self.truth: TruthLog | TruthRecord | None = None
         if truth_log is not None:
             cols = columns(joints, self.plant.has_body, self.plant.has_foot)
@@ -252,7 +253,7 @@ class Emulator:
         return frame_bits(arbitration_id, bytes(data[:8]), extended=extended, remote=remote)
 
     def _emit(self, out: list[Out], dev: Device, frame: Out, t_now: float, reply: bool) -> None:
-        fate = self.faults.reply_fate(dev.joint, self.t_s) if self.faults else 0.0
+        fate = self.faults.reply_fate(dev.joint, self.t_s) if self._faulty else 0.0
         stats = self.stats
         if fate is None:
             stats.dropped += 1
@@ -328,13 +329,14 @@ class Emulator:
 
     def advance(self) -> list[Out]:
         """Simulate one control period; the frames that fall due in it."""
-        plant, devs, stats, faults = self.plant, self.devices, self.stats, self.faults
+        plant, devs, stats = self.plant, self.devices, self.stats
+        faults = self.faults if self._faulty else None
         plant.run(self.substeps, self.dt_s)   # motors + leg, the devices' rows (kernel.cpp)
         self.t_s = t = (stats.periods + 1) * self.period_s
         stats.periods += 1
         self._heard.clear()
         self._seen_ids.clear()
-        if faults:
+        if faults is not None:
             faults.apply(devs, t)
         out: list[Out] = self.due(t)
         period = self.period_s
@@ -346,7 +348,7 @@ class Emulator:
             stats.released_at_s = t
         if self.truth is not None:
             self.truth.write(self.truth_row())
-        if faults and faults.exit_due(t):
+        if faults is not None and faults.exit_due(t):
             self.finished = True
         return out
 
