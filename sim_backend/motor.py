@@ -174,15 +174,14 @@ class Device:
 
     # --- conversions and readings ------------------------------------------------------------
 
-    def p_motor(self, q: float) -> float:
-        return q * self._p_per_q + self._p_at_q0 - self._r[self._i_p_zero]
-
     def encoder(self) -> tuple[float, float]:
         """What the driver's encoder says now: (p, v), motor side, after set-zero."""
         r = self._r
         if r[self._i_stuck]:
             return self.stuck
-        p = math.floor(self.p_motor(r[self._i_q]) * self._inv_step + 0.5) * self.p_step_rad
+        # the joint map's p of the true q, less the set-zero offset, to the encoder's step (kernel.cpp's)
+        p = math.floor((r[self._i_q] * self._p_per_q + self._p_at_q0 - r[self._i_p_zero]) * self._inv_step
+                       + 0.5) * self.p_step_rad
         return p, r[self._i_v_est]   # the drive's own velocity estimate (kernel.cpp)
 
     def measured_torque(self) -> float:
