@@ -190,15 +190,30 @@ class Plant:
 
     # --- state (joint order of the joint map) ------------------------------------------------
 
+    def state(self) -> tuple[float, float, list[float], list[float]]:
+        """``(z, zdot, q, qdot)`` in one read of the model's state (the truth row, every period):
+        the body's height and speed (the start height and 0 while the rig holds it; 0 and 0 on a
+        stand), the joints' angles and speeds in joint-map order; plain floats."""
+        x, xdot = self._q.tolist(), self._v.tolist()
+        s = self._jslice
+        if s is not None:
+            q, qdot = x[s], xdot[s]
+        else:
+            q, qdot = [x[i] for i in self._jidx], [xdot[i] for i in self._jidx]
+        if not self.has_body:
+            return 0.0, 0.0, q, qdot
+        if self.held:
+            return self.z0_m, 0.0, q, qdot
+        b = self.leg.body_index        # free: the model's state is the full one
+        return x[b], xdot[b], q, qdot
+
     @property
     def q(self) -> list[float]:
-        q = self._q.tolist()
-        return q[self._jslice] if self._jslice is not None else [q[i] for i in self._jidx]
+        return self.state()[2]
 
     @property
     def qdot(self) -> list[float]:
-        v = self._v.tolist()
-        return v[self._jslice] if self._jslice is not None else [v[i] for i in self._jidx]
+        return self.state()[3]
 
     q_joint = q            # joint-map order, plain floats
     qdot_joint = qdot
@@ -210,15 +225,11 @@ class Plant:
 
     @property
     def z(self) -> float:
-        if not self.has_body:
-            return 0.0
-        return self.z0_m if self.held else float(self._x[self.leg.body_index])
+        return self.state()[0]
 
     @property
     def zdot(self) -> float:
-        if not self.has_body or self.held:
-            return 0.0
-        return float(self._xdot[self.leg.body_index])
+        return self.state()[1]
 
     def full_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, v) of the free (unlocked) model: a copy."""

@@ -356,11 +356,12 @@ class Emulator:
         """The truth log's row now (``truth.columns``' order)."""
         p = self.plant
         motors, n = self._truth_motors(self._table), len(self.devices)   # tau..., tau_em..., tau_peak...
+        z, zdot, q, qdot = p.state()
         row: list = [self.t_s]
         if p.has_body:
-            row += (p.z, p.zdot)
-        row += p.q_joint
-        row += p.qdot_joint
+            row += (z, zdot)
+        row += q
+        row += qdot
         row += motors[:n]
         if p.has_foot:
             grf_x, grf_z, contact, grf_z_peak = p.foot_forces()

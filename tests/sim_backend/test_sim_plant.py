@@ -192,16 +192,22 @@ def test_a_state_that_is_not_finite_stops_the_step_with_its_name(leg_cfg):
         p.step([float("nan"), 0.0])
 
 
-def test_joint_state_and_foot_forces_read_the_model_state(leg_cfg):
-    """q_joint / qdot_joint are the model's coordinates in joint-map order (one slice where they
-    are consecutive, else one by one: both give the same lists), foot_forces the properties."""
+def test_state_and_foot_forces_read_the_model_state(leg_cfg, stand_cfgs):
+    """state() is (z, zdot, q, qdot): the body's coordinate of the free model (the start height
+    and 0 while held), the joints' in joint-map order (one slice where they are consecutive,
+    else one by one: the same lists); foot_forces the properties in one read."""
     p = Plant(leg_cfg)
     for held in (True, False):
         if not held:
             p.release()
         p.step([1.0, -2.0])
         q, v = p._q.tolist(), p._v.tolist()
-        assert p.q_joint == [q[i] for i in p._jidx] and p.qdot_joint == [v[i] for i in p._jidx]
+        joints = ([q[i] for i in p._jidx], [v[i] for i in p._jidx])
+        body = (p.z0_m, 0.0) if held else (float(p._x[p.leg.body_index]), float(p._xdot[p.leg.body_index]))
+        assert p.state() == (*body, *joints) and (p.z, p.zdot, p.q_joint, p.qdot_joint) == p.state()
+        assert not held or p.zdot == 0.0 and p.z == leg_cfg.hop.h0_m
         p._jslice = None                          # the general path (a joint map out of model order)
-        assert p.q_joint == [q[i] for i in p._jidx] and p.qdot_joint == [v[i] for i in p._jidx]
+        assert p.state() == (*body, *joints)
         assert p.foot_forces() == (p.grf_x_N, p.grf_z_N, p.contact, p.grf_z_peak_N)
+    stand = Plant(next(iter(stand_cfgs.values())))
+    assert stand.state()[:2] == (0.0, 0.0) and stand.state()[2] == stand.q_joint
