@@ -338,7 +338,7 @@ class Emulator:
         self._seen_ids.clear()
         if faults is not None:
             faults.apply(devs, t)
-        out: list[Out] = self.due(t)
+        out: list[Out] = self.due(t) if self._queue or self.timed else []   # (due's own test)
         period = self.period_s
         for d in devs:
             for aid, payload in d.tick(t, period):
