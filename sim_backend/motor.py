@@ -309,7 +309,7 @@ class MitDevice(Device):
         self._r[self._i_mode] = self.MODE_MIT if self.motor_mode and not self.error else self.MODE_OFF
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
-        out = Device.tick(self, t_s, dt_s)   # thermal model, error checks (as super(), a call less)
+        out = super().tick(t_s, dt_s)
         if (self.timeout_s > 0.0 and not self.timed_out
                 and t_s - self.last_frame_t_s > self.timeout_s):
             self.kp = self.kd = self.t_ff = 0.0
