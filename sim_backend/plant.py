@@ -149,6 +149,9 @@ class Plant:
             self._model, self._data, self._stops = self._free, self._free_data, self._stops_free
             self._q, self._v = self._x, self._xdot
             self._jidx = self.leg.q_index
+        # the joints' coordinates as one slice where they are consecutive (q, qdot: one copy)
+        j = list(self._jidx)
+        self._jslice = slice(j[0], j[-1] + 1) if j and j == list(range(j[0], j[-1] + 1)) else None
         self._tau = np.zeros(self._model.nv)
         self._foot = self._model.getFrameId(self.cfg.robot.foot_frame) if self.has_foot else None
         k = self._kernels.get(self.held)
@@ -187,15 +190,30 @@ class Plant:
 
     # --- state (joint order of the joint map) ------------------------------------------------
 
+    def state(self) -> tuple[float, float, list[float], list[float]]:
+        """``(z, zdot, q, qdot)`` in one read of the model's state (the truth row, every period):
+        the body's height and speed (the start height and 0 while the rig holds it; 0 and 0 on a
+        stand), the joints' angles and speeds in joint-map order; plain floats."""
+        x, xdot = self._q.tolist(), self._v.tolist()
+        s = self._jslice
+        if s is not None:
+            q, qdot = x[s], xdot[s]
+        else:
+            q, qdot = [x[i] for i in self._jidx], [xdot[i] for i in self._jidx]
+        if not self.has_body:
+            return 0.0, 0.0, q, qdot
+        if self.held:
+            return self.z0_m, 0.0, q, qdot
+        b = self.leg.body_index        # free: the model's state is the full one
+        return x[b], xdot[b], q, qdot
+
     @property
     def q(self) -> list[float]:
-        q = self._q.tolist()
-        return [q[i] for i in self._jidx]
+        return self.state()[2]
 
     @property
     def qdot(self) -> list[float]:
-        v = self._v.tolist()
-        return [v[i] for i in self._jidx]
+        return self.state()[3]
 
     q_joint = q            # joint-map order, plain floats
     qdot_joint = qdot
@@ -207,15 +225,11 @@ class Plant:
 
     @property
     def z(self) -> float:
-        if not self.has_body:
-            return 0.0
-        return self.z0_m if self.held else float(self._x[self.leg.body_index])
+        return self.state()[0]
 
     @property
     def zdot(self) -> float:
-        if not self.has_body or self.held:
-            return 0.0
-        return float(self._xdot[self.leg.body_index])
+        return self.state()[1]
 
     def full_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, v) of the free (unlocked) model: a copy."""
@@ -269,6 +283,11 @@ class Plant:
     @property
     def contact(self) -> bool:
         return bool(self._out[2])
+
+    def foot_forces(self) -> tuple[float, float, bool, float]:
+        """``(grf_x_N, grf_z_N, contact, grf_z_peak_N)`` in one read (the truth row)."""
+        grf_x, grf_z, contact, grf_z_peak = self._out.tolist()
+        return grf_x, grf_z, bool(contact), grf_z_peak
 
     def run(self, n: int, dt_s: float) -> None:
         """``n`` physics steps of ``dt_s`` with the motor table's devices driving the joints."""

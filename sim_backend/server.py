@@ -42,6 +42,7 @@ import ctypes
 import gc
 import heapq
 import math
+import operator
 import selectors
 import statistics
 import threading
@@ -56,7 +57,7 @@ from drivers.canbits import arbitration_key, bit_times, frame_bits
 from drivers.motor import JointCommand, JointMap, JointState
 from drivers.protocols import mit
 from drivers.protocols.base import Frame
-from drivers.rawio import FrameIO, RawFrame, frame_io
+from drivers.rawio import FrameIO, frame_io
 from hil.config import Config
 from sim_backend.config import emulator_config
 from sim_backend.faults import Fault, Faults
@@ -70,11 +71,19 @@ TIMING_SAMPLES = 100_000   # reply latencies kept for the p50: the last 50 s of 
 
 
 class Out(NamedTuple):
-    """One frame the emulator sends: on which channel, which id, which bytes."""
+    """One frame the emulator sends: on which channel, which id, which bytes. It reads as a
+    received frame too (``drivers.rawio.FrameIO.recv``'s fields: ``SimIO`` hands it over)."""
 
     channel: str
     arbitration_id: int
     data: bytes
+
+    is_error_frame = False
+    is_remote_frame = False
+
+    @property
+    def is_extended_id(self) -> bool:
+        return self.arbitration_id > 0x7FF
 
 
 @dataclass
@@ -137,6 +146,7 @@ class Emulator:
         self.fd_channels = frozenset(d.channel for d in self.devices if getattr(d, "fd", False))
         joints = [d.joint for d in self.devices]
         self.faults = faults if isinstance(faults, Faults) else Faults(faults, joints, em.seed)
+        self._faulty = bool(self.faults)    # any fault at all (fixed for the run)
         self.truth: TruthLog | TruthRecord | None = None
         if truth_log is not None:
             cols = columns(joints, self.plant.has_body, self.plant.has_foot)
@@ -144,6 +154,12 @@ class Emulator:
             self.truth = truth_log.begin(cols) if hasattr(truth_log, "begin") else open_truth_log(truth_log, cols)
         # the rig (a crane) lets go once the leg carries this much of the whole weight
         self._release_N = em.rig_release_load_fraction * self.plant.weight_N
+        # the truth row's motor columns in one read of the motor table (device i is its row i):
+        # every device's tau, then tau_em, then tau_peak
+        f, n = self.plant.fields, len(self.devices)
+        self._table = memoryview(self.plant.motor_table)
+        self._truth_motors = operator.itemgetter(*[(i, f[c]) for c in ("tau", "tau_em_joint", "tau_peak")
+                                                   for i in range(n)])
         self.t_s = 0.0
         self.stats = EmulatorStats()
         self.finished = False          # an exit fault has fired
@@ -191,26 +207,28 @@ class Emulator:
         when it arrived, for scheduling a delayed reply (real time: finer than the period);
         default the emulated time."""
         ch = channel if channel is not None else self.channels[0]
-        self._heard_on_wire(ch, arbitration_id, data, is_remote,
-                            self.t_s if t_now_s is None else t_now_s)
-        dev = self.route(arbitration_id, ch)
+        if self.wires:
+            self._heard_on_wire(ch, arbitration_id, data, is_remote,
+                                self.t_s if t_now_s is None else t_now_s)
+        key = (ch, arbitration_id)
+        dev = self._route.get(key)         # route()
+        stats = self.stats
         if dev is None:
-            self.stats.unknown_id += 1
+            stats.unknown_id += 1
             return []
         out: list[Out] = []
         if self.lockstep:
-            key = (ch, arbitration_id)
             if len(self._heard) == len(self.devices) and key in self._seen_ids:
-                out.extend(self.advance())
+                out = self.advance()       # a list of its own
                 if self.finished:          # the process ends at the exit time: no answer
                     return out
             self._heard.add(dev.index)
             self._seen_ids.add(key)
-        self.stats.frames_in += 1
+        stats.frames_in += 1
         bad = dev.malformed
         replies = dev.receive(arbitration_id, bytes(data), is_remote, self.t_s)
         if dev.malformed != bad:
-            self.stats.malformed += 1
+            stats.malformed += 1
         t_now = self.t_s if t_now_s is None else t_now_s
         for aid, payload in replies:
             self._emit(out, dev, Out(dev.channel, aid, payload), t_now, reply=True)
@@ -218,8 +236,8 @@ class Emulator:
 
     def _heard_on_wire(self, channel: str, arbitration_id: int, data: bytes | bytearray,
                        is_remote: bool, t_end_s: float) -> None:
-        """Another node's frame occupied the wire until it arrived. (A remote frame's DLC does
-        not reach ``handle``: it counts as 0.)"""
+        """Another node's frame occupied the wire until it arrived (``handle`` calls it only
+        where there are wires). (A remote frame's DLC does not reach ``handle``: it counts as 0.)"""
         wire = self.wires.get(channel)
         if wire is not None and 0 <= arbitration_id < 1 << 29:
             wire.heard(t_end_s, self._bit_times(wire, channel, arbitration_id, data, is_remote))
@@ -235,17 +253,18 @@ class Emulator:
         return frame_bits(arbitration_id, bytes(data[:8]), extended=extended, remote=remote)
 
     def _emit(self, out: list[Out], dev: Device, frame: Out, t_now: float, reply: bool) -> None:
-        fate = self.faults.reply_fate(dev.joint, self.t_s) if self.faults else 0.0
+        fate = self.faults.reply_fate(dev.joint, self.t_s) if self._faulty else 0.0
+        stats = self.stats
         if fate is None:
-            self.stats.dropped += 1
+            stats.dropped += 1
             return
         if reply:
-            self.stats.replies_out += 1
+            stats.replies_out += 1
         else:
-            self.stats.cyclic_out += 1
+            stats.cyclic_out += 1
         if fate > 0.0:
-            self.stats.delayed += 1
-        wire = self.wires.get(frame.channel)
+            stats.delayed += 1
+        wire = self.wires.get(frame.channel) if self.wires else None
         if wire is not None:               # else no wire modelled: the frame goes at once
             bits = self._bit_times(wire, frame.channel, frame.arbitration_id, frame.data)
             if self.timed:
@@ -310,42 +329,48 @@ class Emulator:
 
     def advance(self) -> list[Out]:
         """Simulate one control period; the frames that fall due in it."""
-        plant, devs = self.plant, self.devices
+        plant, devs, stats = self.plant, self.devices, self.stats
+        faults = self.faults if self._faulty else None
         plant.run(self.substeps, self.dt_s)   # motors + leg, the devices' rows (kernel.cpp)
-        self.t_s = t = (self.stats.periods + 1) * self.period_s
-        self.stats.periods += 1
+        self.t_s = t = (stats.periods + 1) * self.period_s
+        stats.periods += 1
         self._heard.clear()
         self._seen_ids.clear()
-        if self.faults:
-            self.faults.apply(devs, t)
-        out: list[Out] = self.due(t)
+        if faults is not None:
+            faults.apply(devs, t)
+        out: list[Out] = self.due(t) if self._queue or self.timed else []   # (due's own test)
+        period = self.period_s
         for d in devs:
-            for aid, payload in d.tick(t, self.period_s):
+            for aid, payload in d.tick(t, period):
                 self._emit(out, d, Out(d.channel, aid, payload), t, reply=False)
         if plant.held and plant.grf_z_N >= self._release_N:   # the leg carries the body
             plant.release()
-            self.stats.released_at_s = t
+            stats.released_at_s = t
         if self.truth is not None:
             self.truth.write(self.truth_row())
-        if self.faults and self.faults.exit_due(t):
+        if faults is not None and faults.exit_due(t):
             self.finished = True
         return out
 
     def truth_row(self) -> list:
+        """The truth log's row now (``truth.columns``' order)."""
         p = self.plant
-        f, table = p.fields, p.motor_table            # device i is the table's row i
+        motors, n = self._truth_motors(self._table), len(self.devices)   # tau..., tau_em..., tau_peak...
+        z, zdot, q, qdot = p.state()
         row: list = [self.t_s]
         if p.has_body:
-            row += [p.z, p.zdot]
-        row += p.q_joint + p.qdot_joint + table[:, f["tau"]].tolist()
+            row += (z, zdot)
+        row += q
+        row += qdot
+        row += motors[:n]
         if p.has_foot:
-            row += [p.grf_z_N, p.grf_x_N, int(p.contact)]
+            grf_x, grf_z, contact, grf_z_peak = p.foot_forces()
+            row += (grf_z, grf_x, int(contact))
         if p.has_body:
             row.append(int(p.held))
-        row += table[:, f["tau_em_joint"]].tolist()
-        row += table[:, f["tau_peak"]].tolist()     # the period's peaks, from every physics substep
+        row += motors[n:]       # tau_em, then the period's peaks (from every physics substep)
         if p.has_foot:
-            row.append(p.grf_z_peak_N)
+            row.append(grf_z_peak)
         return row
 
     def close(self) -> None:
@@ -550,8 +575,7 @@ class SimIO(FrameIO):
 
     def recv(self, timeout: float):
         if self._rx:
-            f = self._rx.popleft()
-            return RawFrame(f.arbitration_id, f.data, False, f.arbitration_id > 0x7FF, False)
+            return self._rx.popleft()   # an Out: the received frame's fields (RawFrame's)
         return None
 
 
