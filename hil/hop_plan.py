@@ -15,6 +15,8 @@ peak acceleration is the lowest the push-off allows. For the default leg: about 
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,7 +129,8 @@ class Durations:
     landing: float
 
 
-def choose_durations(p: HopParams) -> Durations:
+@functools.lru_cache(maxsize=64)   # a pure function of frozen params (about 0.1 s of QP solves):
+def choose_durations(p: HopParams) -> Durations:   # a sweep's runs of one hop plan share it
     push = p.push_s if p.push_s != "auto" else duration_min_peak(p.P2, p.P3, p.order)
     a_push = _peak(p.P2, p.P3, push, p.order)
     descent = p.descent_s if p.descent_s != "auto" else duration_for_peak(p.P1, p.P2, a_push, p.order)

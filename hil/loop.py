@@ -122,16 +122,20 @@ def realtime_setup(cpu: int | None = None, priority: int = 80) -> dict:
 
 
 @contextlib.contextmanager
-def gc_paused():
-    """No garbage collection inside the loop: collect once, freeze, disable; restore after."""
+def gc_paused(collect: bool = True):
+    """No garbage collection inside the loop: collect once, freeze, disable; restore after.
+    collect=False only disables: a lockstep run keeps no time, and the collection of a large
+    heap (a sweep's worker) costs tens of milliseconds a run."""
     was = gc.isenabled()
-    gc.collect()
-    gc.freeze()
+    if collect:
+        gc.collect()
+        gc.freeze()
     gc.disable()
     try:
         yield
     finally:
-        gc.unfreeze()
+        if collect:
+            gc.unfreeze()
         if was:
             gc.enable()
 

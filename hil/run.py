@@ -273,7 +273,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
                 replies = ReplyCounter(bus)
                 motor_stats = list(bus.stats.values())
                 cmds = None
-                with gc_paused():
+                with gc_paused(collect=not lockstep):
                     while not seq.done:
                         t = clock.wait()
                         if clock.stats.consecutive_overruns >= max_overruns:
