@@ -274,22 +274,22 @@ def _unquantise(u: int, sc: tuple) -> float:
 def pack_command(p_des_rad: float, v_des_rad_s: float, kp: float, kd: float,
                  t_ff_Nm: float, ranges: MitRanges) -> tuple[bytes, frozenset[str]]:
     """``encode_command`` on plain floats (the per-tick path)."""
-    s = ranges._scale
+    sp, sv, skp, skd, st = ranges._fields
     clamped: list[str] = []
     try:
-        p = _quantise("p_des", p_des_rad, s["p_des"], clamped)
-        v = _quantise("v_des", v_des_rad_s, s["v_des"], clamped)
-        kpu = _quantise("kp", kp, s["kp"], clamped)
-        kdu = _quantise("kd", kd, s["kd"], clamped)
-        t = _quantise("t_ff", t_ff_Nm, s["t_ff"], clamped)
+        p = _quantise("p_des", p_des_rad, sp, clamped)
+        v = _quantise("v_des", v_des_rad_s, sv, clamped)
+        kpu = _quantise("kp", kp, skp, clamped)
+        kdu = _quantise("kd", kd, skd, clamped)
+        t = _quantise("t_ff", t_ff_Nm, st, clamped)
     except TypeError as e:  # e.g. None: comparisons fail before isfinite
         raise EncodeError("command", (p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm),
                           f"not a number ({e})") from None
     if p == 0xFFFF and v == 0xFFF and kpu == 0xFFF and kdu == 0xFFF and 0xFFB <= t <= 0xFFE:
         t = 0xFFA  # would read as a special frame (FF x7 + FB..FE)
         clamped.append("t_ff")
-    data = bytes((p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (kpu >> 8), kpu & 0xFF,
-                  kdu >> 4, ((kdu & 0xF) << 4) | (t >> 8), t & 0xFF))
+    # the frame is one 64-bit big-endian word: [p 16][v 12][kp 12][kd 12][t 12]
+    data = ((p << 48) | (v << 36) | (kpu << 24) | (kdu << 12) | t).to_bytes(8, "big")
     return data, (frozenset(clamped) if clamped else NO_CLAMP)
 
 
@@ -358,7 +358,7 @@ def _byte(name: str, x: float | None, lo: int, hi: int) -> int:
     if x is None:
         return 0
     _require_finite(name, x)
-    u = int(math.floor(x + 0.5))
+    u = math.floor(x + 0.5)     # an int (x is finite)
     return lo if u < lo else hi if u > hi else u
 
 
@@ -377,24 +377,24 @@ def pack_reply(motor_id: int, p_rad: float, v_rad_s: float, t_Nm: float,
     p = _quantise("p", p_rad, sp, None)
     v = _quantise("v", v_rad_s, sv, None)
     t = _quantise("t", t_Nm, st, None)
-    body = bytes((p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (t >> 8), t & 0xFF))
+    # each layout's bytes in one go: [head][p15:8][p7:0][v11:4][v3:0|t11:8][t7:0] + its tail
     if layout is ReplyLayout.DAMIAO:
         if dlc != 8:
             raise EncodeError("dlc", dlc, "Damiao replies are 8 bytes")
         status = _byte("error", error, 0, 0xF)
-        head = bytes((((status << 4) | (motor_id & 0xF)),))
-        tail = bytes((_byte("temperature_C", temperature_C, 0, 255),
+        return bytes(((status << 4) | (motor_id & 0xF), p >> 8, p & 0xFF, v >> 4,
+                      ((v & 0xF) << 4) | (t >> 8), t & 0xFF,
+                      _byte("temperature_C", temperature_C, 0, 255),
                       _byte("temperature_rotor_C", temperature_rotor_C, 0, 255)))
-        return head + body + tail
     if not 0 <= motor_id <= 0xFF:
         raise EncodeError("motor_id", motor_id, "must fit in one byte")
-    head = bytes((motor_id,))
     if dlc == 6:
-        return head + body
+        return bytes((motor_id, p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (t >> 8), t & 0xFF))
     if dlc != 8:
         raise EncodeError("dlc", dlc, "MIT replies are 6 or 8 bytes")
     temp = _byte("temperature_C", temperature_C, -128, 127) & 0xFF
-    return head + body + bytes((temp, _byte("error", error, 0, 255)))
+    return bytes((motor_id, p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (t >> 8), t & 0xFF,
+                  temp, _byte("error", error, 0, 255)))
 
 
 def decode_reply(data: bytes | bytearray, ranges: MitRanges,
