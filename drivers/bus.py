@@ -154,6 +154,14 @@ class Mode(str, Enum):
     DAMPING = "damping"
 
 
+# The per-tick path's modes and bus states: an Enum member read off its class costs about 70 ns.
+_ENABLED, _DAMPING = Mode.ENABLED, Mode.DAMPING
+_BUS_ERROR, _BUS_PASSIVE = can.BusState.ERROR, can.BusState.PASSIVE
+# A NamedTuple from its full tuple of fields, without the Python frame of its generated __new__
+# (the same object, in half the time): the per-tick JointState.
+_tuple_new = tuple.__new__
+
+
 @dataclass(slots=True)
 class MotorStats:
     replies: int = 0
@@ -548,7 +556,7 @@ class MotorBus:
         # 1. every limit and finiteness check before any frame goes out
         for m, c in zip(motors, commands):
             if c is None:
-                if m.mode is Mode.ENABLED:
+                if m.mode is _ENABLED:
                     raise ValueError(f"joint {m.joint!r} is enabled and needs a command")
                 limited.append(None)
                 continue
@@ -557,20 +565,21 @@ class MotorBus:
         # 2. frames
         for m, r in zip(motors, limited):
             mode = m.mode
-            if mode is Mode.ENABLED:
-                clamped = m.stats.clamped
-                if r[5]:
-                    for name in r[5]:
+            if mode is _ENABLED:
+                q_d, qdot_d, kp, kd, tau_ff, limit_clamped = r
+                if limit_clamped:
+                    clamped = m.stats.clamped
+                    for name in limit_clamped:
                         clamped[name] = clamped.get(name, 0) + 1
-                p, v, kp, kd, t = m.jmap.to_motor(r[0], r[1], r[2], r[3], r[4])
+                p, v, kp, kd, t = m.jmap.to_motor(q_d, qdot_d, kp, kd, tau_ff)
                 frames, wire = m.adapter.command_frames(p, v, kp, kd, t)
                 if wire:
+                    clamped = m.stats.clamped
                     for name in wire:
                         key = "wire." + name
                         clamped[key] = clamped.get(key, 0) + 1
-                m.last_frames = frames
-                m.out = frames
-            elif mode is Mode.DAMPING:
+                m.last_frames = m.out = frames
+            elif mode is _DAMPING:
                 m.out = m.adapter.damping_frames(m.kd_damp)
             else:
                 m.out = m.adapter.query_frames()
@@ -737,9 +746,9 @@ class MotorBus:
                 states.append(JointState(_NAN, _NAN, _NAN, None, None, math.inf, False))
                 continue
             q, qdot, tau = m.jmap.to_joint(r.p_rad, r.v_rad_s, r.t_Nm)
-            states.append(JointState(q, qdot, tau, r.temperature_C, r.error, now - m.t_reply,
-                                     m.fresh))
-            if check and m.fresh and m.mode is Mode.ENABLED:
+            states.append(_tuple_new(JointState, (q, qdot, tau, r.temperature_C, r.error,
+                                                  now - m.t_reply, m.fresh)))
+            if check and m.fresh and m.mode is _ENABLED:
                 lim = m.limits
                 if soft and not lim.q_min_rad <= q <= lim.q_max_rad:
                     faults.append(SoftLimitFault(
@@ -763,10 +772,10 @@ class MotorBus:
                 state = b.bus.state
             except NotImplementedError:
                 continue
-            if state is can.BusState.ERROR:
+            if state is _BUS_ERROR:
                 faults.append(BusFault("controller in error state (bus-off)", b.channel))
                 damp.extend(m for m in b.motors if m.mode is Mode.ENABLED)
-            elif state is can.BusState.PASSIVE:
+            elif state is _BUS_PASSIVE:
                 b.stats.passive_states += 1
         if faults:
             self._damp_now(damp)
