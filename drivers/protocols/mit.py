@@ -103,6 +103,9 @@ from drivers.errors import EncodeError, FrameError
 from drivers.protocols.base import NO_CLAMP, REQUIRED, Frame, MotorReading, Protocol
 
 P_BITS, V_BITS, KP_BITS, KD_BITS, T_BITS = 16, 12, 12, 12, 12
+# A NamedTuple from its full tuple of fields, without the Python frame of its generated __new__
+# (the same object, in half the time): the per-tick Frame and MotorReading.
+_tuple_new = tuple.__new__
 
 # field -> (MitRanges attribute of min, of max, bits).  The one table that both
 # pack and unpack read.
@@ -698,7 +701,8 @@ class MitProtocol(Protocol):
 
     def command_frames(self, p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm):
         data, clamped = pack_command(p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm, self.ranges)
-        return [Frame(self.motor_id, data)], clamped
+        # Frame(self.motor_id, data): a standard data frame, not remote, no dlc, not FD
+        return [_tuple_new(Frame, (self.motor_id, data, False, None, False))], clamped
 
     def enable_frames(self):
         return self._enter
@@ -713,18 +717,20 @@ class MitProtocol(Protocol):
         return self._query
 
     def parse(self, arbitration_id, data):
-        if len(data) != self.reply_dlc:
+        n = len(data)
+        if n != self.reply_dlc:
             raise FrameError(f"MIT reply from motor {self.motor_id} needs "
-                             f"{self.reply_dlc} bytes (reply_dlc in config), got {len(data)}",
-                             arbitration_id, len(data))
-        p, v, t = _reply_pvt(data, *self._scale)
-        if self.reply_dlc == 6:
+                             f"{self.reply_dlc} bytes (reply_dlc in config), got {n}",
+                             arbitration_id, n)
+        sp, sv, st = self._scale
+        p, v, t = _reply_pvt(data, sp, sv, st)
+        if n == 6:
             return MotorReading(p, v, t)
         if self._damiao:
             err = data[0] >> 4
-            return MotorReading(p, v, t, float(data[6]), err, err > 1)  # 0, 1: no fault
+            return _tuple_new(MotorReading, (p, v, t, float(data[6]), err, err > 1))  # 0, 1: no fault
         err = data[7]
-        return MotorReading(p, v, t, _int8(data[6]), err, err != 0)
+        return _tuple_new(MotorReading, (p, v, t, _int8(data[6]), err, err != 0))
 
     def error_name(self, code):
         return error_name(code, self.layout)
