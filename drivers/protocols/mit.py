@@ -321,13 +321,10 @@ def unpack_command(data: bytes | bytearray, ranges: MitRanges, arbitration_id: i
         if special is not None and (clear_error or special is not Special.CLEAR_ERROR):
             return special
     sp, sv, skp, skd, st = ranges._fields
-    p = (data[0] << 8) | data[1]
-    v = (data[2] << 4) | (data[3] >> 4)
-    kpu = ((data[3] & 0xF) << 8) | data[4]
-    kdu = (data[5] << 4) | (data[6] >> 4)
-    t = ((data[6] & 0xF) << 8) | data[7]
-    return (p * sp[3] + sp[0], v * sv[3] + sv[0], kpu * skp[3] + skp[0], kdu * skd[3] + skd[0],
-            t * st[3] + st[0])
+    w = int.from_bytes(data, "big")     # as pack_command: [p 16][v 12][kp 12][kd 12][t 12]
+    return ((w >> 48) * sp[3] + sp[0], ((w >> 36) & 0xFFF) * sv[3] + sv[0],
+            ((w >> 24) & 0xFFF) * skp[3] + skp[0], ((w >> 12) & 0xFFF) * skd[3] + skd[0],
+            (w & 0xFFF) * st[3] + st[0])
 
 
 def wire_command(p_des_rad: float, v_des_rad_s: float, kp: float, kd: float, t_ff_Nm: float,
