@@ -30,6 +30,7 @@ _CAN_FRAME = struct.Struct("=IB3x8s")          # linux/can.h struct can_frame (1
 _CANFD_FRAME = struct.Struct("=IBB2x64s")      # struct canfd_frame (72 bytes: CANFD_MTU)
 CANFD_BRS, CANFD_FDF = 0x01, 0x04              # canfd_frame.flags: bit-rate switch, FD frame
 _HEAD = struct.Struct("=IB")
+_tuple_new = tuple.__new__
 
 
 class RawFrame(NamedTuple):
@@ -52,8 +53,10 @@ def to_message(f: Frame) -> can.Message:
 
 
 def _from_can_id(can_id: int, data: bytes) -> RawFrame:
-    return RawFrame(can_id & CAN_EFF_MASK, data, bool(can_id & CAN_ERR_FLAG), bool(can_id & CAN_EFF_FLAG),
-                    bool(can_id & CAN_RTR_FLAG))
+    # RawFrame(...) from its full field tuple, without the Python frame of its generated __new__
+    # (the same object, in half the time: one per received frame)
+    return _tuple_new(RawFrame, (can_id & CAN_EFF_MASK, data, (can_id & CAN_ERR_FLAG) != 0,
+                                 (can_id & CAN_EFF_FLAG) != 0, (can_id & CAN_RTR_FLAG) != 0))
 
 
 class FrameIO:

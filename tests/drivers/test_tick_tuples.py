@@ -1,6 +1,6 @@
-"""The per-tick path builds its NamedTuples (Frame, MotorReading, JointState) from their full
-field tuples, past the generated ``__new__``: each must still be the whole tuple, equal to the
-one its constructor builds."""
+"""The per-tick path builds its NamedTuples (Frame, MotorReading, JointState, rawio's RawFrame)
+from their full field tuples, past the generated ``__new__``: each must still be the whole
+tuple, equal to the one its constructor builds."""
 
 from __future__ import annotations
 
@@ -42,3 +42,14 @@ def test_collected_states_are_whole_joint_states(peers, channel):
     for s in states:
         assert type(s) is JointState and len(s) == len(JointState._fields)
         assert s == JointState(*s) and s.fresh is True
+
+
+def test_received_raw_frames_are_whole():
+    from drivers.localbus import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG
+    from drivers.rawio import RawFrame, _from_can_id
+    for can_id, flags in ((0x001, (False, False, False)), (0x1234 | CAN_EFF_FLAG, (False, True, False)),
+                          (0x004 | CAN_ERR_FLAG, (True, False, False)),
+                          (0x7FF | CAN_RTR_FLAG, (False, False, True))):
+        f = _from_can_id(can_id, b"\x01\x02")
+        assert f == RawFrame(can_id & 0x1FFFFFFF, b"\x01\x02", *flags)
+        assert len(f) == len(RawFrame._fields) and all(type(x) is bool for x in f[2:])
