@@ -169,32 +169,32 @@ def clamp_command(limits: JointLimits, q_d: float, qdot_d: float, kp: float, kd:
     """
     try:
         lim = limits
-        clamped: list[str] | tuple = ()
+        clamped: tuple[str, ...] = ()
         if not lim.q_min_rad <= q_d <= lim.q_max_rad:
             _check("q_d", q_d)
-            clamped = ["q_d"]
+            clamped = ("q_d",)
             q_d = lim.q_min_rad if q_d < lim.q_min_rad else lim.q_max_rad
         m = lim.qdot_max_rad_s
         if not -m <= qdot_d <= m:
             _check("qdot_d", qdot_d)
-            clamped = [*clamped, "qdot_d"]
+            clamped = (*clamped, "qdot_d")
             qdot_d = -m if qdot_d < -m else m
         if not 0.0 <= kp <= lim.kp_max_Nm_per_rad:
             _check("kp", kp)
-            clamped = [*clamped, "kp"]
+            clamped = (*clamped, "kp")
             kp = 0.0 if kp < 0.0 else lim.kp_max_Nm_per_rad
         if not 0.0 <= kd <= lim.kd_max_Nm_s_per_rad:
             _check("kd", kd)
-            clamped = [*clamped, "kd"]
+            clamped = (*clamped, "kd")
             kd = 0.0 if kd < 0.0 else lim.kd_max_Nm_s_per_rad
         m = lim.tau_max_Nm
         if not -m <= tau_ff <= m:
             _check("tau_ff", tau_ff)
-            clamped = [*clamped, "tau_ff"]
+            clamped = (*clamped, "tau_ff")
             tau_ff = -m if tau_ff < -m else m
     except TypeError as e:
         raise EncodeError("command", (q_d, qdot_d, kp, kd, tau_ff), f"not a number ({e})") \
             from None
     if clamped and strict:
         raise LimitFault(f"command outside limits: {', '.join(clamped)}", joint)
-    return q_d, qdot_d, kp, kd, tau_ff, tuple(clamped)
+    return q_d, qdot_d, kp, kd, tau_ff, clamped
