@@ -724,8 +724,8 @@ class MitProtocol(Protocol):
         if n == 6:
             return MotorReading(p, v, t)
         if self._damiao:
-            err = data[0] >> 4
-            return _tuple_new(MotorReading, (p, v, t, float(data[6]), err, err > 1))  # 0, 1: no fault
+            err = data[0] >> 4      # status 0, 1 (disabled, enabled): no fault
+            return _tuple_new(MotorReading, (p, v, t, float(data[6]), err, err > 1))
         err = data[7]
         return _tuple_new(MotorReading, (p, v, t, _int8(data[6]), err, err != 0))
 

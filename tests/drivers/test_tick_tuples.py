@@ -47,7 +47,8 @@ def test_collected_states_are_whole_joint_states(peers, channel):
 def test_received_raw_frames_are_whole():
     from drivers.localbus import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG
     from drivers.rawio import RawFrame, _from_can_id
-    for can_id, flags in ((0x001, (False, False, False)), (0x1234 | CAN_EFF_FLAG, (False, True, False)),
+    for can_id, flags in ((0x001, (False, False, False)),
+                          (0x1234 | CAN_EFF_FLAG, (False, True, False)),
                           (0x004 | CAN_ERR_FLAG, (True, False, False)),
                           (0x7FF | CAN_RTR_FLAG, (False, False, True))):
         f = _from_can_id(can_id, b"\x01\x02")
