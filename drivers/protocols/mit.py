@@ -145,6 +145,9 @@ class ReplyLayout(str, Enum):
     DAMIAO = "damiao"
 
 
+_DAMIAO = ReplyLayout.DAMIAO   # for pack_reply, per tick: an Enum member off its class costs ~70 ns
+
+
 class Special(IntEnum):
     """The last byte of the special frames ``FF x7 + value``."""
 
@@ -378,7 +381,7 @@ def pack_reply(motor_id: int, p_rad: float, v_rad_s: float, t_Nm: float,
     v = _quantise("v", v_rad_s, sv, None)
     t = _quantise("t", t_Nm, st, None)
     # each layout's bytes in one go: [head][p15:8][p7:0][v11:4][v3:0|t11:8][t7:0] + its tail
-    if layout is ReplyLayout.DAMIAO:
+    if layout is _DAMIAO:
         if dlc != 8:
             raise EncodeError("dlc", dlc, "Damiao replies are 8 bytes")
         status = _byte("error", error, 0, 0xF)
