@@ -103,6 +103,9 @@ from drivers.errors import EncodeError, FrameError
 from drivers.protocols.base import NO_CLAMP, REQUIRED, Frame, MotorReading, Protocol
 
 P_BITS, V_BITS, KP_BITS, KD_BITS, T_BITS = 16, 12, 12, 12, 12
+# A NamedTuple from its full tuple of fields, without the Python frame of its generated __new__
+# (the same object, in half the time): the per-tick Frame and MotorReading.
+_tuple_new = tuple.__new__
 
 # field -> (MitRanges attribute of min, of max, bits).  The one table that both
 # pack and unpack read.
@@ -140,6 +143,9 @@ DAMIAO_STATUS: dict[int, str] = {
 class ReplyLayout(str, Enum):
     AK = "ak"
     DAMIAO = "damiao"
+
+
+_DAMIAO = ReplyLayout.DAMIAO   # for pack_reply, per tick: an Enum member off its class costs ~70 ns
 
 
 class Special(IntEnum):
@@ -274,22 +280,22 @@ def _unquantise(u: int, sc: tuple) -> float:
 def pack_command(p_des_rad: float, v_des_rad_s: float, kp: float, kd: float,
                  t_ff_Nm: float, ranges: MitRanges) -> tuple[bytes, frozenset[str]]:
     """``encode_command`` on plain floats (the per-tick path)."""
-    s = ranges._scale
+    sp, sv, skp, skd, st = ranges._fields
     clamped: list[str] = []
     try:
-        p = _quantise("p_des", p_des_rad, s["p_des"], clamped)
-        v = _quantise("v_des", v_des_rad_s, s["v_des"], clamped)
-        kpu = _quantise("kp", kp, s["kp"], clamped)
-        kdu = _quantise("kd", kd, s["kd"], clamped)
-        t = _quantise("t_ff", t_ff_Nm, s["t_ff"], clamped)
+        p = _quantise("p_des", p_des_rad, sp, clamped)
+        v = _quantise("v_des", v_des_rad_s, sv, clamped)
+        kpu = _quantise("kp", kp, skp, clamped)
+        kdu = _quantise("kd", kd, skd, clamped)
+        t = _quantise("t_ff", t_ff_Nm, st, clamped)
     except TypeError as e:  # e.g. None: comparisons fail before isfinite
         raise EncodeError("command", (p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm),
                           f"not a number ({e})") from None
     if p == 0xFFFF and v == 0xFFF and kpu == 0xFFF and kdu == 0xFFF and 0xFFB <= t <= 0xFFE:
         t = 0xFFA  # would read as a special frame (FF x7 + FB..FE)
         clamped.append("t_ff")
-    data = bytes((p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (kpu >> 8), kpu & 0xFF,
-                  kdu >> 4, ((kdu & 0xF) << 4) | (t >> 8), t & 0xFF))
+    # the frame is one 64-bit big-endian word: [p 16][v 12][kp 12][kd 12][t 12]
+    data = ((p << 48) | (v << 36) | (kpu << 24) | (kdu << 12) | t).to_bytes(8, "big")
     return data, (frozenset(clamped) if clamped else NO_CLAMP)
 
 
@@ -318,13 +324,10 @@ def unpack_command(data: bytes | bytearray, ranges: MitRanges, arbitration_id: i
         if special is not None and (clear_error or special is not Special.CLEAR_ERROR):
             return special
     sp, sv, skp, skd, st = ranges._fields
-    p = (data[0] << 8) | data[1]
-    v = (data[2] << 4) | (data[3] >> 4)
-    kpu = ((data[3] & 0xF) << 8) | data[4]
-    kdu = (data[5] << 4) | (data[6] >> 4)
-    t = ((data[6] & 0xF) << 8) | data[7]
-    return (p * sp[3] + sp[0], v * sv[3] + sv[0], kpu * skp[3] + skp[0], kdu * skd[3] + skd[0],
-            t * st[3] + st[0])
+    w = int.from_bytes(data, "big")     # as pack_command: [p 16][v 12][kp 12][kd 12][t 12]
+    return ((w >> 48) * sp[3] + sp[0], ((w >> 36) & 0xFFF) * sv[3] + sv[0],
+            ((w >> 24) & 0xFFF) * skp[3] + skp[0], ((w >> 12) & 0xFFF) * skd[3] + skd[0],
+            (w & 0xFFF) * st[3] + st[0])
 
 
 def wire_command(p_des_rad: float, v_des_rad_s: float, kp: float, kd: float, t_ff_Nm: float,
@@ -358,7 +361,7 @@ def _byte(name: str, x: float | None, lo: int, hi: int) -> int:
     if x is None:
         return 0
     _require_finite(name, x)
-    u = int(math.floor(x + 0.5))
+    u = math.floor(x + 0.5)     # an int (x is finite)
     return lo if u < lo else hi if u > hi else u
 
 
@@ -377,24 +380,24 @@ def pack_reply(motor_id: int, p_rad: float, v_rad_s: float, t_Nm: float,
     p = _quantise("p", p_rad, sp, None)
     v = _quantise("v", v_rad_s, sv, None)
     t = _quantise("t", t_Nm, st, None)
-    body = bytes((p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (t >> 8), t & 0xFF))
-    if layout is ReplyLayout.DAMIAO:
+    # each layout's bytes in one go: [head][p15:8][p7:0][v11:4][v3:0|t11:8][t7:0] + its tail
+    if layout is _DAMIAO:
         if dlc != 8:
             raise EncodeError("dlc", dlc, "Damiao replies are 8 bytes")
         status = _byte("error", error, 0, 0xF)
-        head = bytes((((status << 4) | (motor_id & 0xF)),))
-        tail = bytes((_byte("temperature_C", temperature_C, 0, 255),
+        return bytes(((status << 4) | (motor_id & 0xF), p >> 8, p & 0xFF, v >> 4,
+                      ((v & 0xF) << 4) | (t >> 8), t & 0xFF,
+                      _byte("temperature_C", temperature_C, 0, 255),
                       _byte("temperature_rotor_C", temperature_rotor_C, 0, 255)))
-        return head + body + tail
     if not 0 <= motor_id <= 0xFF:
         raise EncodeError("motor_id", motor_id, "must fit in one byte")
-    head = bytes((motor_id,))
     if dlc == 6:
-        return head + body
+        return bytes((motor_id, p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (t >> 8), t & 0xFF))
     if dlc != 8:
         raise EncodeError("dlc", dlc, "MIT replies are 6 or 8 bytes")
     temp = _byte("temperature_C", temperature_C, -128, 127) & 0xFF
-    return head + body + bytes((temp, _byte("error", error, 0, 255)))
+    return bytes((motor_id, p >> 8, p & 0xFF, v >> 4, ((v & 0xF) << 4) | (t >> 8), t & 0xFF,
+                  temp, _byte("error", error, 0, 255)))
 
 
 def decode_reply(data: bytes | bytearray, ranges: MitRanges,
@@ -698,7 +701,8 @@ class MitProtocol(Protocol):
 
     def command_frames(self, p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm):
         data, clamped = pack_command(p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm, self.ranges)
-        return [Frame(self.motor_id, data)], clamped
+        # Frame(self.motor_id, data): a standard data frame, not remote, no dlc, not FD
+        return [_tuple_new(Frame, (self.motor_id, data, False, None, False))], clamped
 
     def enable_frames(self):
         return self._enter
@@ -713,18 +717,20 @@ class MitProtocol(Protocol):
         return self._query
 
     def parse(self, arbitration_id, data):
-        if len(data) != self.reply_dlc:
+        n = len(data)
+        if n != self.reply_dlc:
             raise FrameError(f"MIT reply from motor {self.motor_id} needs "
-                             f"{self.reply_dlc} bytes (reply_dlc in config), got {len(data)}",
-                             arbitration_id, len(data))
-        p, v, t = _reply_pvt(data, *self._scale)
-        if self.reply_dlc == 6:
+                             f"{self.reply_dlc} bytes (reply_dlc in config), got {n}",
+                             arbitration_id, n)
+        sp, sv, st = self._scale
+        p, v, t = _reply_pvt(data, sp, sv, st)
+        if n == 6:
             return MotorReading(p, v, t)
         if self._damiao:
-            err = data[0] >> 4
-            return MotorReading(p, v, t, float(data[6]), err, err > 1)  # 0, 1: no fault
+            err = data[0] >> 4      # status 0, 1 (disabled, enabled): no fault
+            return _tuple_new(MotorReading, (p, v, t, float(data[6]), err, err > 1))
         err = data[7]
-        return MotorReading(p, v, t, _int8(data[6]), err, err != 0)
+        return _tuple_new(MotorReading, (p, v, t, _int8(data[6]), err, err != 0))
 
     def error_name(self, code):
         return error_name(code, self.layout)
