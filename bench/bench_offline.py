@@ -1,7 +1,8 @@
 """Where one offline tick goes: a ``hil sweep`` run (hil.sweep.run.simulate) with a timer around
 the emulator (its frames, and the period each round of frames completes), the controller's step,
 and MotorBus's send and collect; the rest is the loop around them. Microseconds per 1 kHz tick,
-CPU time, best of N runs (the machine's noise only slows a run).
+CPU time over N runs one after another (after one untimed run): a run's garbage collection
+happens where it falls, inside a run or between two, so the span counts it wherever it lands.
 
     .venv/bin/python bench/bench_offline.py [--repeat N]
 
@@ -49,15 +50,15 @@ def main(argv=None) -> int:
     _timed(sequence.RunSequence, "step", acc, "controller")
     _timed(bus.MotorBus, "send", acc, "send")                   # handle() runs inside send()
     _timed(bus.MotorBus, "collect", acc, "collect")
-    best = None
+    simulate(cfg, hops=1, emulator=InProcess)     # imports, the memoised hop plan, warm caches
+    acc.clear()
+    n = 0
+    t0 = time.process_time()
     for _ in range(args.repeat):
-        acc.clear()
-        t0 = time.process_time()
         res, _, _ = simulate(cfg, hops=1, emulator=InProcess)
-        cpu = time.process_time() - t0
-        if best is None or cpu < best[0]:
-            best = (cpu, dict(acc), res.summary["cycles"])
-    cpu, acc, n = best
+        n += res.summary["cycles"]
+        del res
+    cpu = time.process_time() - t0
     us = {k: v / n * 1e6 for k, v in acc.items()}
     loop = cpu / n * 1e6
     parts = {"the controller's step (hil.sequence)": us["controller"],
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
              "the loop around them (hil.run: readings, Kalman, kinematics, links, telemetry)":
                  loop - us["controller"] - us["send"] - us["collect"]}
     from hil.benchmark import tick_build
-    print(f"{n} ticks, {cpu:.2f} s CPU: {loop:.1f} us a tick, {1e3 / loop:.1f}x real time at 1 kHz "
+    print(f"{args.repeat} runs, {n} ticks, {cpu:.2f} s CPU: {loop:.1f} us a tick, {1e3 / loop:.1f}x real time at 1 kHz "
           f"(the emulator's settle after the run included); {tick_build()}")
     for k, v in parts.items():
         print(f"  {v:6.1f} us  {k}")
