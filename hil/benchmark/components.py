@@ -84,22 +84,25 @@ def components(quick: bool = False, *, emulator) -> list[dict]:
 
 
 def offline_speed(cfg, quick: bool, emulator) -> dict:
-    """Offline emulated seconds per CPU second of one ``hil sweep`` run (hil.sweep.run.simulate):
-    the whole hil.run loop (MotorBus, the MIT codec both ways, Kalman, the hop's sequence,
-    telemetry) against the in-process emulator (SimBus: no thread, no bus, no wall clock), the
-    logs in memory; one core. The best of a few runs: the machine's noise only slows a run."""
+    """Offline emulated seconds (the controller's cycles) per CPU second of ``hil sweep`` runs
+    (hil.sweep.run.simulate) one after another, after an untimed one: the whole hil.run loop
+    (MotorBus, the MIT codec both ways, Kalman, the hop's sequence, telemetry) against the
+    in-process emulator (SimBus: no thread, no bus, no wall clock), the logs in memory, the
+    emulator's settle after each run and the garbage collection wherever it falls counted; one
+    core. bench/bench_offline.py splits the same figure into its parts."""
+    from hil.benchmark import tick_build
     from hil.sweep.run import run_config, simulate
 
     cfg = run_config(cfg, {}, seed=1, emulator=emulator)
-    best = 0.0
+    simulate(cfg, hops=1, emulator=emulator)      # imports, the memoised hop plan, warm caches
+    cycles = 0
+    t0 = time.process_time()
     for _ in range(1 if quick else 3):
-        t0 = time.process_time()
-        _, _, truth = simulate(cfg, hops=1, emulator=emulator)
-        cpu = time.process_time() - t0
-        best = max(best, len(truth["t_s"]) / cfg.control.rate_Hz / cpu)
-    from hil.benchmark import tick_build
-
+        res, _, _ = simulate(cfg, hops=1, emulator=emulator)
+        cycles += res.summary["cycles"]
+        del res
+    cpu = time.process_time() - t0
     return {"component": "offline emulated hop, one hil sweep run (hil.run's loop: MotorBus on SimBus, "
                          f"codec, Kalman, hop sequence, telemetry; logs in memory; CPU time; {tick_build()})",
-            "value": best,
+            "value": cycles / cfg.control.rate_Hz / cpu,
             "unit": "x real time", "reference": "target >= 20x (issue 16)", "reference_value": 20.0}
