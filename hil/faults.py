@@ -272,6 +272,20 @@ TAP_RCVBUF_BYTES = 8 << 20   # about 60 s of a 1 kHz two-motor bus: a tap that f
                              # the rounds it cuts them into are wrong
 
 
+def _bus_quiet(tap: "BusTap", quiet_s: float = 0.03, at_most_s: float = 0.15) -> int:
+    """Wait until the tap has seen no new frame for quiet_s (at most at_most_s: below the vcan
+    cases' reply timeout); the number of frames it has seen."""
+    n, since, end = len(tap.frames), time.monotonic(), time.monotonic() + at_most_s
+    while time.monotonic() < end:
+        time.sleep(0.003)
+        m = len(tap.frames)
+        if m != n:
+            n, since = m, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            break
+    return n
+
+
 def _big_receive_buffer(bus: can.BusABC) -> None:
     """A kernel socket under the bus (SocketCAN): a receive buffer the tap cannot overrun."""
     import socket
@@ -820,6 +834,7 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
     tap = BusTap("socketcan", [channel]).start()
     emu = ctl = None
     link_down = False
+    signalled_at: int | None = None   # a signal case: how many frames the tap had when it went out
     try:
         emu = subprocess.Popen([python, "-m", "sim_backend", "-i", "socketcan", "-c", channel, "--lockstep",
                                 "--mirror", *cfg_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -845,11 +860,17 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
         elif c.action == "kill-emulator":
             emu.kill()
         elif c.action in ("sigint", "sigterm"):
-            ctl.send_signal(signal.SIGINT if c.action == "sigint" else signal.SIGTERM)
-            # the signal is pending from here: in the one-CPU guest this process can be
-            # preempted between the stamp above and the kill(2) while the lockstep hop runs on
-            # (13 cycles in a CI run), so a signal's onset is stamped after it was sent
-            t_action = time.time()
+            # The lockstep pair held still while the signal goes out: the emulator stopped, the
+            # controller waits for its replies (well within its reply timeout), the tap drains
+            # what was sent. The onset is then the last cycle the tap saw, counted, not a clock
+            # reading compared with the frames' timestamps: in the one-CPU guest the hop ran on
+            # 13 and 40 cycles past a stamp taken beside the kill(2) (two CI runs).
+            emu.send_signal(signal.SIGSTOP)
+            try:
+                signalled_at = _bus_quiet(tap)
+                ctl.send_signal(signal.SIGINT if c.action == "sigint" else signal.SIGTERM)
+            finally:
+                emu.send_signal(signal.SIGCONT)
         else:
             raise ValueError(f"unknown action {c.action!r}")
         out, err = ctl.communicate(timeout=timeout_s)
@@ -882,7 +903,11 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
         result.problems.append(f"hil hop's stderr is not one line: {err_lines[:3]}")
     injected = None
     try:
-        injected = BusTrace(frames, specs).cycle_at(t_action)   # the last cycle out before it acted
+        if signalled_at is not None:      # the last cycle out before the signal (see above)
+            before = BusTrace(frames[:signalled_at], specs)
+            injected = None if before.last_command is None else before.cycle_of(before.last_command)
+        else:
+            injected = BusTrace(frames, specs).cycle_at(t_action)   # the last cycle out before it acted
     except (ValueError, TypeError):
         pass
     # a reply the loaded guest missed before the test acted is not the fault's onset
