@@ -272,18 +272,37 @@ TAP_RCVBUF_BYTES = 8 << 20   # about 60 s of a 1 kHz two-motor bus: a tap that f
                              # the rounds it cuts them into are wrong
 
 
-def _bus_quiet(tap: "BusTap", quiet_s: float = 0.03, at_most_s: float = 0.15) -> int:
-    """Wait until the tap has seen no new frame for quiet_s (at most at_most_s: below the vcan
-    cases' reply timeout); the number of frames it has seen."""
+def _tap_caught_up(tap: "BusTap", quiet_s: float = 0.03, at_most_s: float = 2.0) -> tuple[int, bool]:
+    """Wait until the tap has read everything the kernel queued for it (a non-consuming peek at
+    each of its sockets finds nothing) and has seen no new frame for quiet_s, at most at_most_s
+    (below the vcan cases' watchdog: 10 reply timeouts of 0.25 s). (frames seen, caught up). In
+    the one-CPU guest the tap's thread can run 100 cycles behind the bus."""
+    import socket
+
+    socks = [getattr(b, "socket", None) for b in tap._buses.values()]
+
+    def queued() -> bool:
+        for sock in socks:
+            if sock is None:
+                continue
+            try:
+                sock.recv(64, socket.MSG_PEEK | socket.MSG_DONTWAIT)
+                return True
+            except BlockingIOError:
+                continue
+            except OSError:
+                continue
+        return False
+
     n, since, end = len(tap.frames), time.monotonic(), time.monotonic() + at_most_s
     while time.monotonic() < end:
         time.sleep(0.003)
         m = len(tap.frames)
-        if m != n:
+        if m != n or queued():
             n, since = m, time.monotonic()
         elif time.monotonic() - since >= quiet_s:
-            break
-    return n
+            return n, True
+    return len(tap.frames), False
 
 
 def _big_receive_buffer(bus: can.BusABC) -> None:
@@ -861,16 +880,20 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
             emu.kill()
         elif c.action in ("sigint", "sigterm"):
             # The lockstep pair held still while the signal goes out: the emulator stopped, the
-            # controller waits for its replies (well within its reply timeout), the tap drains
-            # what was sent. The onset is then the last cycle the tap saw, counted, not a clock
-            # reading compared with the frames' timestamps: in the one-CPU guest the hop ran on
-            # 13 and 40 cycles past a stamp taken beside the kill(2) (two CI runs).
+            # controller waiting for its replies, the tap reads what was sent to its end. The
+            # onset is then the last cycle the tap counted, not a clock reading compared with the
+            # frames' timestamps: in the one-CPU guest the hop ran on 13 and 40 cycles past a
+            # stamp taken beside the kill(2), and a tap read for only 150 ms was 112 cycles
+            # behind (three CI runs).
             emu.send_signal(signal.SIGSTOP)
             try:
-                signalled_at = _bus_quiet(tap)
+                signalled_at, caught_up = _tap_caught_up(tap)
                 ctl.send_signal(signal.SIGINT if c.action == "sigint" else signal.SIGTERM)
             finally:
                 emu.send_signal(signal.SIGCONT)
+            if not caught_up:
+                result.problems.append("the tap did not catch up with the bus in 2 s while the emulator "
+                                       "was held: the signal's onset cycle is not known")
         else:
             raise ValueError(f"unknown action {c.action!r}")
         out, err = ctl.communicate(timeout=timeout_s)
