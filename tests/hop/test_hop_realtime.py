@@ -70,14 +70,17 @@ def test_sigterm_mid_hop_damps_every_motor_within_two_periods(tmp_path, realtime
 
 
 @needs_netns
-def test_the_emulator_killed_mid_hop_stops_the_controller(tmp_path):
-    run = run_realtime("udp-netns", workdir=tmp_path, hops=2, idle_s=1.0, action="kill-emulator", act_in="push")
+def test_the_emulator_killed_mid_hop_stops_the_controller(tmp_path, realtime_leg):
+    # realtime_leg's 40-cycle watchdog, as the other runs here: with the default 10 a fresh-clone CI
+    # run stopped on "no reply for 10 cycles" before the push, the emulator without CPU, not killed
+    run = run_realtime("udp-netns", cfg_path=realtime_leg, workdir=tmp_path, hops=2, idle_s=1.0,
+                       action="kill-emulator", act_in="push")
     assert run.returncode not in (0, None)
     line = one_line(run)
     assert "WatchdogFault" in line or "watchdog" in line or "link" in line, line
     trace = BusTrace(run.frames, run.specs)
     last_command_t = trace.rounds[trace.last_command].ts
-    # the bound: no command after 1 s from the kill (the watchdog acts in 10 cycles)
+    # the bound: no command after 1 s from the kill (the watchdog acts in 40 cycles here)
     assert last_command_t - run.t_action < 1.0
     assert run.summary["fault_kind"] in ("WatchdogFault", "LinkFault")
     assert run.summary["safe_stop"]["not_acknowledged"]            # nobody is there to confirm
