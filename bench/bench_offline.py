@@ -40,25 +40,16 @@ def main(argv=None) -> int:
     import drivers.bus as bus
     import hil.sequence as sequence
     import sim_backend.server as server
+    from hil.benchmark.components import offline_cpu
     from hil.config import load_config
-    from hil.sweep.run import run_config, simulate
     from sim_backend.inprocess import InProcess
 
-    cfg = run_config(load_config(), {}, seed=1, emulator=InProcess)
     acc: dict[str, float] = {}
     _timed(server.Emulator, "handle", acc, "emulator")          # advance() runs inside handle()
     _timed(sequence.RunSequence, "step", acc, "controller")
     _timed(bus.MotorBus, "send", acc, "send")                   # handle() runs inside send()
     _timed(bus.MotorBus, "collect", acc, "collect")
-    simulate(cfg, hops=1, emulator=InProcess)     # imports, the memoised hop plan, warm caches
-    acc.clear()
-    n = 0
-    t0 = time.process_time()
-    for _ in range(args.repeat):
-        res, _, _ = simulate(cfg, hops=1, emulator=InProcess)
-        n += res.summary["cycles"]
-        del res
-    cpu = time.process_time() - t0
+    n, cpu = offline_cpu(load_config(), args.repeat, InProcess, warmed=acc.clear)   # the untimed run out
     us = {k: v / n * 1e6 for k, v in acc.items()}
     loop = cpu / n * 1e6
     parts = {"the controller's step (hil.sequence)": us["controller"],

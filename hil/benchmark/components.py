@@ -83,25 +83,36 @@ def components(quick: bool = False, *, emulator) -> list[dict]:
     return rows
 
 
-def offline_speed(cfg, quick: bool, emulator) -> dict:
-    """Offline emulated seconds (the controller's cycles) per CPU second of ``hil sweep`` runs
-    (hil.sweep.run.simulate) one after another, after an untimed one: the whole hil.run loop
-    (MotorBus, the MIT codec both ways, Kalman, the hop's sequence, telemetry) against the
-    in-process emulator (SimBus: no thread, no bus, no wall clock), the logs in memory, the
-    emulator's settle after each run and the garbage collection wherever it falls counted; one
-    core. bench/bench_offline.py splits the same figure into its parts."""
-    from hil.benchmark import tick_build
+def offline_cpu(cfg, runs: int, emulator, warmed=None) -> tuple[int, float]:
+    """(controller cycles, CPU seconds) of ``runs`` ``hil sweep`` runs (hil.sweep.run.simulate) one
+    after another, after an untimed one (imports, the memoised hop plan, warm caches): a run's
+    garbage collection happens where it falls, inside a run or between two, so the span counts it
+    wherever it lands (a best-of span would not). ``warmed()``, if given, is called between the
+    untimed run and the timed ones. The one timing of the offline loop: the offline row below and
+    bench/bench_offline.py (which splits it into its parts) both take it."""
     from hil.sweep.run import run_config, simulate
 
     cfg = run_config(cfg, {}, seed=1, emulator=emulator)
-    simulate(cfg, hops=1, emulator=emulator)      # imports, the memoised hop plan, warm caches
+    simulate(cfg, hops=1, emulator=emulator)
+    if warmed is not None:
+        warmed()
     cycles = 0
     t0 = time.process_time()
-    for _ in range(1 if quick else 3):
+    for _ in range(runs):
         res, _, _ = simulate(cfg, hops=1, emulator=emulator)
         cycles += res.summary["cycles"]
         del res
-    cpu = time.process_time() - t0
+    return cycles, time.process_time() - t0
+
+
+def offline_speed(cfg, quick: bool, emulator) -> dict:
+    """Offline emulated seconds (the controller's cycles) per CPU second of ``hil sweep`` runs
+    (offline_cpu): the whole hil.run loop (MotorBus, the MIT codec both ways, Kalman, the hop's
+    sequence, telemetry) against the in-process emulator (SimBus: no thread, no bus, no wall
+    clock), the logs in memory, the emulator's settle after each run counted; one core."""
+    from hil.benchmark import tick_build
+
+    cycles, cpu = offline_cpu(cfg, 1 if quick else 3, emulator)
     return {"component": "offline emulated hop, one hil sweep run (hil.run's loop: MotorBus on SimBus, "
                          f"codec, Kalman, hop sequence, telemetry; logs in memory; CPU time; {tick_build()})",
             "value": cycles / cfg.control.rate_Hz / cpu,
