@@ -56,6 +56,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -246,6 +247,34 @@ class BusTap:
             self.frames.append(Seen(time.monotonic(), ch, error_class, bytes(8), True, by_tap=True))
         self._buses[ch].send(msg)
 
+    def caught_up(self, quiet_s: float = 0.03, at_most_s: float = 2.0) -> tuple[int, bool]:
+        """Wait until the tap has read everything the kernel queued for it (a non-consuming peek
+        at each of its sockets finds nothing) and has seen no new frame for quiet_s, at most
+        at_most_s (below the vcan cases' watchdog: 10 reply timeouts of 0.25 s). (frames seen,
+        caught up). In the one-CPU guest the tap's thread can run 100 cycles behind the bus."""
+        socks = [getattr(b, "socket", None) for b in self._buses.values()]
+
+        def queued() -> bool:
+            for sock in socks:
+                if sock is None:
+                    continue
+                try:
+                    sock.recv(64, socket.MSG_PEEK | socket.MSG_DONTWAIT)
+                    return True
+                except OSError:          # BlockingIOError among them: nothing queued there
+                    continue
+            return False
+
+        n, since, end = len(self.frames), time.monotonic(), time.monotonic() + at_most_s
+        while time.monotonic() < end:
+            time.sleep(0.003)
+            m = len(self.frames)
+            if m != n or queued():
+                n, since = m, time.monotonic()
+            elif time.monotonic() - since >= quiet_s:
+                return n, True
+        return len(self.frames), False
+
     def stop(self) -> list[Seen]:
         time.sleep(0.05)  # let the last frames in
         self._stop.set()
@@ -272,42 +301,8 @@ TAP_RCVBUF_BYTES = 8 << 20   # about 60 s of a 1 kHz two-motor bus: a tap that f
                              # the rounds it cuts them into are wrong
 
 
-def _tap_caught_up(tap: "BusTap", quiet_s: float = 0.03, at_most_s: float = 2.0) -> tuple[int, bool]:
-    """Wait until the tap has read everything the kernel queued for it (a non-consuming peek at
-    each of its sockets finds nothing) and has seen no new frame for quiet_s, at most at_most_s
-    (below the vcan cases' watchdog: 10 reply timeouts of 0.25 s). (frames seen, caught up). In
-    the one-CPU guest the tap's thread can run 100 cycles behind the bus."""
-    import socket
-
-    socks = [getattr(b, "socket", None) for b in tap._buses.values()]
-
-    def queued() -> bool:
-        for sock in socks:
-            if sock is None:
-                continue
-            try:
-                sock.recv(64, socket.MSG_PEEK | socket.MSG_DONTWAIT)
-                return True
-            except BlockingIOError:
-                continue
-            except OSError:
-                continue
-        return False
-
-    n, since, end = len(tap.frames), time.monotonic(), time.monotonic() + at_most_s
-    while time.monotonic() < end:
-        time.sleep(0.003)
-        m = len(tap.frames)
-        if m != n or queued():
-            n, since = m, time.monotonic()
-        elif time.monotonic() - since >= quiet_s:
-            return n, True
-    return len(tap.frames), False
-
-
 def _big_receive_buffer(bus: can.BusABC) -> None:
     """A kernel socket under the bus (SocketCAN): a receive buffer the tap cannot overrun."""
-    import socket
 
     sock = getattr(bus, "socket", None)
     if sock is None:
@@ -887,7 +882,7 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
             # behind (three CI runs).
             emu.send_signal(signal.SIGSTOP)
             try:
-                signalled_at, caught_up = _tap_caught_up(tap)
+                signalled_at, caught_up = tap.caught_up()
                 ctl.send_signal(signal.SIGINT if c.action == "sigint" else signal.SIGTERM)
             finally:
                 emu.send_signal(signal.SIGCONT)
