@@ -303,7 +303,6 @@ TAP_RCVBUF_BYTES = 8 << 20   # about 60 s of a 1 kHz two-motor bus: a tap that f
 
 def _big_receive_buffer(bus: can.BusABC) -> None:
     """A kernel socket under the bus (SocketCAN): a receive buffer the tap cannot overrun."""
-
     sock = getattr(bus, "socket", None)
     if sock is None:
         return
