@@ -204,12 +204,13 @@ class BusTap:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._count: dict[tuple[str, int], int] = {}
+        self.receive_buffer_bytes: dict[str, int | None] = {}   # per channel, as the kernel granted
 
     def start(self) -> "BusTap":
         for ch in self.channels:
             self._buses[ch] = bus = can.Bus(interface=self.interface, channel=ch,
                                             receive_own_messages=False, **self.bus_kwargs)
-            _big_receive_buffer(bus)
+            self.receive_buffer_bytes[ch] = _big_receive_buffer(bus)
         for ch, bus in self._buses.items():
             th = threading.Thread(target=self._run, args=(ch, bus), daemon=True, name=f"tap-{ch}")
             th.start()
@@ -224,14 +225,16 @@ class BusTap:
                 self.errors.append(f"{channel}: {e}")
                 time.sleep(0.01)
                 continue
-            if msg is None:
-                continue
-            seen = Seen(time.monotonic(), channel, msg.arbitration_id, bytes(msg.data),
-                        msg.is_error_frame, msg.is_remote_frame, msg.is_extended_id, ts=msg.timestamp)
-            with self._lock:
-                self.frames.append(seen)
-                key = (channel, msg.arbitration_id)
-                self._count[key] = self._count.get(key, 0) + 1
+            if msg is not None:
+                self._record(channel, msg)
+
+    def _record(self, channel: str, msg: can.Message) -> None:
+        seen = Seen(time.monotonic(), channel, msg.arbitration_id, bytes(msg.data),
+                    msg.is_error_frame, msg.is_remote_frame, msg.is_extended_id, ts=msg.timestamp)
+        with self._lock:
+            self.frames.append(seen)
+            key = (channel, msg.arbitration_id)
+            self._count[key] = self._count.get(key, 0) + 1
 
     def commands_to(self, channel: str, motor_id: int) -> int:
         with self._lock:
@@ -251,7 +254,7 @@ class BusTap:
         """Wait until the tap has read everything the kernel queued for it (a non-consuming peek
         at each of its sockets finds nothing) and has seen no new frame for quiet_s, at most
         at_most_s (below the vcan cases' watchdog: 10 reply timeouts of 0.25 s). (frames seen,
-        caught up). In the one-CPU guest the tap's thread can run 100 cycles behind the bus."""
+        caught up). In the one-CPU guest the tap's thread can be a few hundred frames behind."""
         socks = [getattr(b, "socket", None) for b in self._buses.values()]
 
         def queued() -> bool:
@@ -280,7 +283,13 @@ class BusTap:
         self._stop.set()
         for th in self._threads:
             th.join(timeout=2.0)
-        for bus in self._buses.values():
+        for ch, bus in self._buses.items():
+            try:
+                # what is still queued for the tap was on the bus: read it, or the trace is short
+                while (msg := bus.recv(0.0)) is not None:
+                    self._record(ch, msg)
+            except (can.CanError, OSError) as e:
+                self.errors.append(f"{ch}: {e}")
             try:
                 bus.shutdown()
             except Exception:  # noqa: BLE001 - a tap that cannot close is not a finding
@@ -301,17 +310,27 @@ TAP_RCVBUF_BYTES = 8 << 20   # about 60 s of a 1 kHz two-motor bus: a tap that f
                              # the rounds it cuts them into are wrong
 
 
-def _big_receive_buffer(bus: can.BusABC) -> None:
-    """A kernel socket under the bus (SocketCAN): a receive buffer the tap cannot overrun."""
+# Python's socket module has no SO_RCVBUFFORCE: Linux's value (asm-generic/socket.h, the value on
+# x86 and ARM). Without it the tap fell back to SO_RCVBUF, which the kernel caps at twice
+# net.core.rmem_max (416 KiB by default): a fresh-clone CI run's tap stalled 185 ms in the guest
+# and lost 93 cycles of frames, and the signal case's onset came out 93 cycles early.
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
+
+
+def _big_receive_buffer(bus: can.BusABC) -> int | None:
+    """A kernel socket under the bus (SocketCAN): a receive buffer the tap cannot overrun
+    (SO_RCVBUFFORCE as root, past net.core.rmem_max). The bytes granted (the kernel reports
+    twice the size asked), or None: no socket."""
     sock = getattr(bus, "socket", None)
     if sock is None:
-        return
-    force = getattr(socket, "SO_RCVBUFFORCE", None)
+        return None
     try:
-        sock.setsockopt(socket.SOL_SOCKET, force if force is not None and os.geteuid() == 0 else socket.SO_RCVBUF,
-                        TAP_RCVBUF_BYTES)
+        if os.geteuid() != 0:
+            raise PermissionError("SO_RCVBUFFORCE needs root")
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, TAP_RCVBUF_BYTES)
     except OSError:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, TAP_RCVBUF_BYTES)
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 # --- reading the bus ------------------------------------------------------------------------
@@ -407,6 +426,14 @@ class BusTrace:
         return r
 
     # cycles <-> rounds
+    def replies_seen(self) -> dict[str, int]:
+        """Per joint, the replies on the bus (all of the recording)."""
+        n: dict[str, int] = {}
+        for joint, kind in self.events:
+            if kind == "reply":
+                n[joint] = n.get(joint, 0) + 1
+        return n
+
     def cycle_of(self, round_index: int) -> int:
         return round_index - self.first_command + 1
 
@@ -576,6 +603,14 @@ def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summar
         result.replies_lost = missing - late
         result.extra["missing"], result.extra["late"] = missing, late
         result.extra["peak_window_loss"] = link.get("peak_window_loss_fraction")
+        # The tap hears every frame on the bus, so it has at least every reply the controller
+        # got; fewer: it lost frames (its receive buffer overran), and the rounds it cuts, and
+        # every onset and count taken from them, are short by as many.
+        seen = trace.replies_seen()
+        for joint, f in frames_s.items():
+            if f.get("replies", 0) > seen.get(joint, 0):
+                P.append(f"the tap saw {seen.get(joint, 0)} replies from {joint}, the controller received "
+                         f"{f['replies']}: the tap lost frames, so its cycle counts are short")
     ride = c.expect == "ride" or (c.expect == "any" and fault_text is None)
     if ride:
         result.outcome = "rode through" if fault_text is None else "stopped"
@@ -845,6 +880,7 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
     cfg_args = ["--config", str(cfg_path)] if cfg_path else []
     t0 = time.monotonic()
     tap = BusTap("socketcan", [channel]).start()
+    result.extra["tap_receive_buffer_bytes"] = tap.receive_buffer_bytes.get(channel)
     emu = ctl = None
     link_down = False
     signalled_at: int | None = None   # a signal case: how many frames the tap had when it went out
@@ -876,9 +912,8 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
             # The lockstep pair held still while the signal goes out: the emulator stopped, the
             # controller waiting for its replies, the tap reads what was sent to its end. The
             # onset is then the last cycle the tap counted, not a clock reading compared with the
-            # frames' timestamps: in the one-CPU guest the hop ran on 13 and 40 cycles past a
-            # stamp taken beside the kill(2), and a tap read for only 150 ms was 112 cycles
-            # behind (three CI runs).
+            # frames' timestamps, which need the tap's thread to keep up (the early CI runs'
+            # 13-113 cycles were a tap that had lost frames, see SO_RCVBUFFORCE above).
             emu.send_signal(signal.SIGSTOP)
             try:
                 signalled_at, caught_up = tap.caught_up()

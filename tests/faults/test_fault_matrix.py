@@ -153,3 +153,24 @@ def test_signals_to_the_controller(results, key, kind):
     r = result(results, key)
     check_stop(r, kind, 1)
     assert r.fault_cycle == HOOK_CYCLE
+
+
+def test_a_tap_that_lost_frames_is_a_problem_of_the_row(tmp_path, monkeypatch):
+    """A tap that loses frames (a SocketCAN receive buffer overrun while its thread waits: a
+    fresh-clone CI run's tap lost 93 cycles of them in the guest) cuts fewer rounds than there
+    were, and every onset it gives is early: the row says so rather than report its figures.
+    The loss is made here by taking 40 of the tap's frames out of the middle of a real run."""
+    import hil.faults as faults
+
+    stop = faults.BusTap.stop
+
+    def lossy_stop(self):
+        frames = stop(self)
+        k = len(frames) // 2
+        return frames[:k] + frames[k + 40:]
+
+    monkeypatch.setattr(faults.BusTap, "stop", lossy_stop)
+    r = run_case(case("sigint"), cfg=short_hold(load_config()), workdir=tmp_path, emulator=emulated_leg)
+    lost = [p for p in r.problems if "the tap lost frames" in p]
+    assert len(lost) == len(JOINTS), r.problems
+    assert all(f"from {j}" in p for j, p in zip(JOINTS, lost)), lost
