@@ -136,7 +136,7 @@ from drivers.errors import (BusFault, DriverError, MotorErrorFault, SafetyFault,
                             SoftLimitFault, WatchdogFault)
 from drivers.motor import JointCommand, JointMap, JointState, MotorSpec
 from drivers.protocols import get_protocol
-from drivers.protocols.base import Frame, MotorReading
+from drivers.protocols.base import Frame, MotorReading, tuple_new
 from drivers.rawio import FrameIO, frame_io, to_message
 from drivers.safety import SafetyConfig, clamp_command, shutdown_signals, signals_deferred
 
@@ -157,9 +157,6 @@ class Mode(str, Enum):
 # The per-tick path's modes and bus states: an Enum member read off its class costs about 70 ns.
 _ENABLED, _DAMPING = Mode.ENABLED, Mode.DAMPING
 _BUS_ERROR, _BUS_PASSIVE = can.BusState.ERROR, can.BusState.PASSIVE
-# A NamedTuple from its full tuple of fields, without the Python frame of its generated __new__
-# (the same object, in half the time): the per-tick JointState.
-_tuple_new = tuple.__new__
 
 
 @dataclass(slots=True)
@@ -746,7 +743,7 @@ class MotorBus:
                 states.append(JointState(_NAN, _NAN, _NAN, None, None, math.inf, False))
                 continue
             q, qdot, tau = m.jmap.to_joint(r.p_rad, r.v_rad_s, r.t_Nm)
-            states.append(_tuple_new(JointState, (q, qdot, tau, r.temperature_C, r.error,
+            states.append(tuple_new(JointState, (q, qdot, tau, r.temperature_C, r.error,
                                                   now - m.t_reply, m.fresh)))
             if check and m.fresh and m.mode is _ENABLED:
                 lim = m.limits

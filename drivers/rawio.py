@@ -23,14 +23,13 @@ from typing import NamedTuple
 import can
 
 from drivers.localbus import BRS, CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, FD, LocalBus
-from drivers.protocols.base import Frame
+from drivers.protocols.base import Frame, tuple_new
 
 CAN_EFF_MASK = 0x1FFFFFFF
 _CAN_FRAME = struct.Struct("=IB3x8s")          # linux/can.h struct can_frame (16 bytes)
 _CANFD_FRAME = struct.Struct("=IBB2x64s")      # struct canfd_frame (72 bytes: CANFD_MTU)
 CANFD_BRS, CANFD_FDF = 0x01, 0x04              # canfd_frame.flags: bit-rate switch, FD frame
 _HEAD = struct.Struct("=IB")
-_tuple_new = tuple.__new__
 
 
 class RawFrame(NamedTuple):
@@ -53,10 +52,9 @@ def to_message(f: Frame) -> can.Message:
 
 
 def _from_can_id(can_id: int, data: bytes) -> RawFrame:
-    # RawFrame(...) from its full field tuple, without the Python frame of its generated __new__
-    # (the same object, in half the time: one per received frame)
-    return _tuple_new(RawFrame, (can_id & CAN_EFF_MASK, data, (can_id & CAN_ERR_FLAG) != 0,
-                                 (can_id & CAN_EFF_FLAG) != 0, (can_id & CAN_RTR_FLAG) != 0))
+    # RawFrame(...) from its full field tuple (tuple_new: one per received frame)
+    return tuple_new(RawFrame, (can_id & CAN_EFF_MASK, data, (can_id & CAN_ERR_FLAG) != 0,
+                                (can_id & CAN_EFF_FLAG) != 0, (can_id & CAN_RTR_FLAG) != 0))
 
 
 class FrameIO:

@@ -96,6 +96,10 @@ from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Mapping, NamedTuple
 
 NO_CLAMP: frozenset[str] = frozenset()
+# A NamedTuple built from its full tuple of fields, without the Python frame of its generated
+# __new__ (the same object, in half the time): the per-tick Frame, MotorReading, JointState and
+# RawFrame (tests/drivers/test_tick_tuples.py checks each is whole).
+tuple_new = tuple.__new__
 REQUIRED: Any = ...          # an actuator key with no default (``actuator_keys``)
 
 

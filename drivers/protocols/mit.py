@@ -100,12 +100,9 @@ from enum import Enum, IntEnum
 from typing import Any, Literal, Mapping, NamedTuple
 
 from drivers.errors import EncodeError, FrameError
-from drivers.protocols.base import NO_CLAMP, REQUIRED, Frame, MotorReading, Protocol
+from drivers.protocols.base import NO_CLAMP, REQUIRED, Frame, MotorReading, Protocol, tuple_new
 
 P_BITS, V_BITS, KP_BITS, KD_BITS, T_BITS = 16, 12, 12, 12, 12
-# A NamedTuple from its full tuple of fields, without the Python frame of its generated __new__
-# (the same object, in half the time): the per-tick Frame and MotorReading.
-_tuple_new = tuple.__new__
 
 # field -> (MitRanges attribute of min, of max, bits).  The one table that both
 # pack and unpack read.
@@ -702,7 +699,7 @@ class MitProtocol(Protocol):
     def command_frames(self, p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm):
         data, clamped = pack_command(p_des_rad, v_des_rad_s, kp, kd, t_ff_Nm, self.ranges)
         # Frame(self.motor_id, data): a standard data frame, not remote, no dlc, not FD
-        return [_tuple_new(Frame, (self.motor_id, data, False, None, False))], clamped
+        return [tuple_new(Frame, (self.motor_id, data, False, None, False))], clamped
 
     def enable_frames(self):
         return self._enter
@@ -728,9 +725,9 @@ class MitProtocol(Protocol):
             return MotorReading(p, v, t)
         if self._damiao:
             err = data[0] >> 4      # status 0, 1 (disabled, enabled): no fault
-            return _tuple_new(MotorReading, (p, v, t, float(data[6]), err, err > 1))
+            return tuple_new(MotorReading, (p, v, t, float(data[6]), err, err > 1))
         err = data[7]
-        return _tuple_new(MotorReading, (p, v, t, _int8(data[6]), err, err != 0))
+        return tuple_new(MotorReading, (p, v, t, _int8(data[6]), err, err != 0))
 
     def error_name(self, code):
         return error_name(code, self.layout)
