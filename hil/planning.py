@@ -215,11 +215,7 @@ class Trajectory:
 
     def state(self, t: float) -> tuple[float, float, float, float]:
         """(z, zdot, zddot, zdddot) at one time t, plain floats (the control loop's call)."""
-        try:
-            segments = self._segments
-        except AttributeError:
-            segments = self._build_segments()
-        for t_start, t_stop, T, polys, (T_sq, T_cube) in segments:
+        for t_start, t_stop, T, polys, (T_sq, T_cube) in self._segments:
             if t < t_stop:
                 break                      # else the last segment, s clamped to its end
         s = (t - t_start) / T
@@ -236,7 +232,8 @@ class Trajectory:
             zdddot = zdddot * s + c
         return z, zdot / T, zddot / T_sq, zdddot / T_cube   # d^r/dt^r = d^r/ds^r / T^r
 
-    def _build_segments(self) -> tuple:
+    @cached_property
+    def _segments(self) -> tuple:
         """Per segment, for `state` (built once): its start and end time, its duration T, the
         coefficients in s of z and its first three derivatives (highest power first), T^2 and
         T^3."""
@@ -250,9 +247,7 @@ class Trajectory:
                 polys.append(d[::-1] or [0.0])
             segments.append((t_start, t_start + T, T, polys, (T ** 2, T ** 3)))
             t_start += T
-        segments = tuple(segments)
-        object.__setattr__(self, "_segments", segments)
-        return segments
+        return tuple(segments)
 
     def segment(self, i: int) -> "Trajectory":
         """Segment i alone (same coefficients), starting at its own start time."""
