@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     import drivers.bus as bus
     import hil.sequence as sequence
     import sim_backend.server as server
+    from hil.benchmark import tick_build
     from hil.benchmark.components import offline_cpu
     from hil.config import load_config
     from sim_backend.inprocess import InProcess
@@ -57,7 +58,6 @@ def main(argv=None) -> int:
              "MotorBus send + collect, the emulator's share out": us["send"] - us["emulator"] + us["collect"],
              "the loop around them (hil.run: readings, Kalman, kinematics, links, telemetry)":
                  loop - us["controller"] - us["send"] - us["collect"]}
-    from hil.benchmark import tick_build
     print(f"{args.repeat} runs, {n} ticks, {cpu:.2f} s CPU: {loop:.1f} us a tick, {1e3 / loop:.1f}x real time at 1 kHz "
           f"(the emulator's settle after the run included); {tick_build()}")
     for k, v in parts.items():

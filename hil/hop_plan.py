@@ -16,7 +16,6 @@ peak acceleration is the lowest the push-off allows. For the default leg: about 
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass
 
 import numpy as np

@@ -18,7 +18,6 @@ import math
 import sys
 
 
-
 def joints_loop(cfg, interface: str, channel_map: dict, duration_s: float) -> dict:
     from drivers.bus import MotorBus
     from drivers.motor import JointCommand

@@ -2,10 +2,11 @@
 single run: controller, codec and emulator in this process), and which of the control tick's
 modules are compiled; pickled to argv[1].
 
-    python tick_runs.py OUT [PREFIX]
+    python tick_runs.py OUT PREFIX MODULES
 
 PREFIX: a directory holding an installed wheel (pip install --target), imported instead of the
-editable install (its import hook taken off sys.meta_path).
+editable install (its import hook taken off sys.meta_path); "" for the editable install.
+MODULES: the tick's modules (comma-separated), whose files are reported.
 """
 
 from __future__ import annotations
