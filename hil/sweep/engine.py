@@ -18,6 +18,8 @@ import signal
 from pathlib import Path
 from typing import Any, Callable
 
+from hil import ONE_BLAS_THREAD
+
 ENGINES = ("local", "ray")
 
 
@@ -77,8 +79,7 @@ def _peak_rss_mb() -> float:
 
 
 def _init_worker() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # (one BLAS thread: importing hil, spawned)
 
 
 def default_workers() -> int:
@@ -139,7 +140,7 @@ def run_ray(jobs: list[Job], workers: int | None, address: str | None, on_row: C
     started = not ray.is_initialized()
     if started:
         kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                              "runtime_env": {"env_vars": {"RAY_USAGE_STATS_ENABLED": "0", "OMP_NUM_THREADS": "1"}}}
+                              "runtime_env": {"env_vars": {"RAY_USAGE_STATS_ENABLED": "0", **ONE_BLAS_THREAD}}}
         if address:
             ray.init(address=address, **kw)
         else:
