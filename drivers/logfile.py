@@ -8,14 +8,16 @@ which writes and flushes it (the write releases the GIL); ``close()`` writes the
 A write that fails is kept and raised by ``close()``: a log that could not be written is not
 silently short. Used by the hop's telemetry and the emulator's truth log (text), and under
 the MCAP writer (``binary=True``: each write is handed over as it comes, the writer's chunks
-being large already).
+being large already). ``RowColumns``: rows kept in memory read as a log's columns.
 """
 
 from __future__ import annotations
 
 import queue
 import threading
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Iterator, Sequence
 
 
 class LogFile:
@@ -67,3 +69,34 @@ class LogFile:
             self.error = self.error or e
         if self.error is not None:
             raise OSError(f"{self.path}: the log could not be written: {self.error}") from self.error
+
+
+class RowColumns(Mapping):
+    """Rows kept in memory (a sweep's telemetry, its truth), read as columns: ``{name: list}``,
+    what ``read_log`` of the file would give. A column is built when it is first read, then
+    kept: a run's evaluation reads a few of the telemetry's forty, and a transposition of every
+    row into every column cost a sweep's run 20-50 ms (bench/bench_offline.py)."""
+
+    def __init__(self, names: Sequence[str], rows: Sequence[Sequence]) -> None:
+        self._index = {n: i for i, n in enumerate(names)}
+        self._rows = list(rows)          # the rows so far: later ones are not this log's
+        self._built: dict[str, list] = {}
+
+    def __getitem__(self, name: str) -> list:
+        col = self._built.get(name)
+        if col is None:
+            i = self._index[name]        # KeyError: no such column
+            col = self._built[name] = [r[i] for r in self._rows]
+        return col
+
+    def __contains__(self, name) -> bool:
+        return name in self._index       # without building it
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._index)
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def __repr__(self) -> str:
+        return f"RowColumns({len(self._index)} columns, {len(self._rows)} rows)"

@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from drivers.logfile import LogFile
+from drivers.logfile import LogFile, RowColumns
 
 
 def columns(joints: Sequence[str]) -> list[str]:
@@ -143,7 +143,8 @@ class TelemetryWriter:
 
 class TelemetryRecord:
     """The telemetry in memory (a sweep's run: no file, no text), with TelemetryWriter's calls;
-    ``as_log()`` is what ``read_log`` of the CSV would give (numbers unrounded)."""
+    ``as_log()`` is what ``read_log`` of the CSV would give (numbers unrounded), each column
+    built when it is read (drivers.logfile.RowColumns)."""
 
     def __init__(self, joints: Sequence[str]):
         self.cols = columns(joints)
@@ -166,10 +167,8 @@ class TelemetryRecord:
     def close(self) -> None:
         self.closed = True
 
-    def as_log(self) -> dict[str, list]:
-        if not self._rows:
-            return {c: [] for c in self.cols}
-        return {c: list(v) for c, v in zip(self.cols, zip(*self._rows))}
+    def as_log(self) -> RowColumns:
+        return RowColumns(self.cols, self._rows)
 
 
 def event_row(n: int, t_s, cycle: int, phase: str, text: str) -> list:

@@ -14,6 +14,8 @@ emulator side (``sim_backend.config``), for the sweep's checks of ``emulator.*``
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from sim_backend.config import emulator_config, with_values
 from sim_backend.overrides import absolute
 from sim_backend.server import Emulator, SimBus
@@ -42,7 +44,7 @@ class InProcess:
         for _ in range(cycles):
             self.emulator.advance()
 
-    def truth_columns(self) -> dict:
+    def truth_columns(self) -> Mapping[str, list]:   # drivers.logfile.RowColumns, or {}
         return self.truth.as_columns() if self.truth is not None else {}
 
     def close(self) -> None:

@@ -27,7 +27,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import IO, Sequence
 
-from drivers.logfile import LogFile
+from drivers.logfile import LogFile, RowColumns
 
 
 def short_names(joints: Sequence[str]) -> list[str]:
@@ -55,7 +55,8 @@ def columns(joints: Sequence[str], has_body: bool, has_foot: bool) -> list[str]:
 
 class TruthRecord:
     """The truth in memory (a sweep's run: no file, no text): ``Emulator(truth_log=TruthRecord())``
-    fills it; ``as_columns()`` is what ``read_log`` of the CSV would give, at full precision."""
+    fills it; ``as_columns()`` is what ``read_log`` of the CSV would give, at full precision, each column
+    built when it is read (drivers.logfile.RowColumns)."""
 
     def __init__(self) -> None:
         self.columns: list[str] = []
@@ -71,10 +72,8 @@ class TruthRecord:
     def close(self) -> None:
         pass
 
-    def as_columns(self) -> dict[str, list]:
-        if not self.rows:
-            return {c: [] for c in self.columns}
-        return {c: list(v) for c, v in zip(self.columns, zip(*self.rows))}
+    def as_columns(self) -> RowColumns:
+        return RowColumns(self.columns, self.rows)
 
 
 def open_truth_log(path, cols: Sequence[str]):

@@ -1,11 +1,12 @@
 """drivers.logfile.LogFile: what the caller writes reaches the file, in order, without the
-caller doing the write; a log that could not be written says so at close()."""
+caller doing the write; a log that could not be written says so at close(). RowColumns: rows
+read as columns."""
 
 import threading
 
 import pytest
 
-from drivers.logfile import LogFile
+from drivers.logfile import LogFile, RowColumns
 
 
 def test_lines_arrive_in_order_written_by_another_thread(tmp_path, monkeypatch):
@@ -43,3 +44,21 @@ def test_binary_writes_arrive_in_order_and_a_failed_one_is_an_error_at_close(tmp
     full.write(b"x" * 100_000)
     with pytest.raises(OSError, match="could not be written"):
         full.close()
+
+
+def test_row_columns_are_the_rows_transposed_built_when_read():
+    rows = [[0.0, 1, "a", float("nan")], [0.001, 2, "", -0.0], [0.002, 3, "b", 1.5]]
+    cols = RowColumns(["t_s", "cycle", "event", "x"], rows)
+    assert list(cols) == ["t_s", "cycle", "event", "x"] and len(cols) == 4
+    assert "x" in cols and "y" not in cols
+    assert cols._built == {}                       # `in` and the names built nothing
+    assert cols["cycle"] == [1, 2, 3] and cols["event"] == ["a", "", "b"]
+    assert list(cols._built) == ["cycle", "event"]
+    assert cols["cycle"] is cols["cycle"]          # built once
+    rows.append([0.003, 4, "", 2.0])               # a row after the view is not the log's
+    assert cols["t_s"] == [0.0, 0.001, 0.002]
+    with pytest.raises(KeyError, match="'y'"):
+        cols["y"]
+    full = {c: list(v) for c, v in zip(["t_s", "cycle", "event", "x"], zip(*rows[:3]))}
+    assert dict(cols).keys() == full.keys() and repr(dict(cols)) == repr(full)   # NaN, -0.0 as they were
+    assert RowColumns(["t_s"], [])["t_s"] == []

@@ -14,12 +14,13 @@ from __future__ import annotations
 import importlib
 import pickle
 import sys
+from collections.abc import Mapping
 
 TIMING = ("compute_us", "cycle_us", "bus_us", "cycle_lateness_us", "held_s")   # wall-clock columns
 
 
 def _without_timing(d):
-    if not isinstance(d, dict):
+    if not isinstance(d, Mapping):     # the summary's dicts, the log's columns (RowColumns)
         return d
     return {k: _without_timing(v) for k, v in d.items() if k not in TIMING}
 
@@ -38,7 +39,7 @@ def main(out: str, prefix: str | None, modules: list[str]) -> None:
                                ({"emulator.plant.links.body.mass_scale": 1.1, "hop.v1_m_s": 1.9}, 3, 2)):
         cfg = run_config(load_config(), values, seed=seed, emulator=InProcess)
         res, log, truth = simulate(cfg, hops=hops, emulator=InProcess)
-        runs.append((_without_timing(res.summary), _without_timing(log), truth))
+        runs.append((_without_timing(res.summary), _without_timing(log), _without_timing(truth)))   # dicts
     with open(out, "wb") as f:
         pickle.dump({"files": files, "runs": runs}, f)
 
