@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy import dot   # not np.dot(): compiled, a module's attribute is a lookup a call
 
 from hil.config import G
 
@@ -123,7 +124,7 @@ def joint_torque_terms(J: Rows, F: Pair, g: Pair = ZERO_G) -> Pair:
     """joint_torque in plain floats (J by rows). J^T F is numpy's product all the same: its BLAS
     fuses each multiply-add (FMA), which the floats' a*b + c*d would round apart (an ulp, in
     about 4 cases of 10)."""
-    JtF_1, JtF_2 = np.dot(F, J).tolist()       # F J = J^T F
+    JtF_1, JtF_2 = dot(F, J).tolist()       # F J = J^T F
     return -JtF_1 + g[0], -JtF_2 + g[1]
 
 

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from math import acos, atan2, cos, isfinite, sin   # not math.x(): compiled, a module's attribute is a lookup a call
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
+from numpy import dot
 
 from hil.control import solve2_terms   # (imported here, not per call: 0.6 us a tick)
 
@@ -93,7 +95,7 @@ class LegModel:
         # (the same floats as foot_position's).
         P_a = (-J_z1, J_x1)
         # numpy's product, not J_x1 qdot_1 + J_x2 qdot_2: its BLAS fuses the multiply-adds (FMA)
-        V_a = tuple(np.dot(J, qdot_a).tolist())
+        V_a = tuple(dot(J, qdot_a).tolist())
         c = self._g_coeffs
         g = gravity_of(c, q1, q2) if c is not None else tuple(self.gravity_torques_pin(q_a).tolist())
         return P_a, V_a, J, g
@@ -198,15 +200,15 @@ def foot_position(l1: float, l2: float, q1: float, q2: float) -> np.ndarray:
 
 def foot_position_terms(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float]:
     """P(q) as (P_x, P_z), plain floats."""
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    s1, c1 = sin(q1), cos(q1)
+    s12, c12 = sin(q1 + q2), cos(q1 + q2)
     return -l1 * s1 - l2 * s12, -l1 * c1 - l2 * c12
 
 
 def foot_jacobian_terms(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float, float, float]:
     """J = dP/dq as (J_xq1, J_xq2, J_zq1, J_zq2), plain floats."""
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    s1, c1 = sin(q1), cos(q1)
+    s12, c12 = sin(q1 + q2), cos(q1 + q2)
     return -l1 * c1 - l2 * c12, -l2 * c12, l1 * s1 + l2 * s12, l2 * s12
 
 
@@ -218,8 +220,8 @@ def foot_jacobian(l1: float, l2: float, q1: float, q2: float) -> np.ndarray:
 def gravity_of(coeffs: tuple[float, float, float, float], q1: float, q2: float) -> tuple[float, float]:
     """g(q) of a planar 2-link leg from its coefficients (gravity_closed_form)."""
     a1, b1, a2, b2 = coeffs
-    g2 = a2 * math.cos(q1 + q2) + b2 * math.sin(q1 + q2)
-    return a1 * math.cos(q1) + b1 * math.sin(q1) + g2, g2
+    g2 = a2 * cos(q1 + q2) + b2 * sin(q1 + q2)
+    return a1 * cos(q1) + b1 * sin(q1) + g2, g2
 
 
 def foot_jacobian_dot(l1: float, l2: float, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
@@ -238,11 +240,11 @@ def inverse_kinematics_terms(l1: float, l2: float, px: float, pz: float) -> tupl
     """q = (q1, q2) of the foot at (px, pz), the knee bent forward (q2 >= 0), plain floats."""
     r2 = px * px + pz * pz
     c2 = (r2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
-    if not -1.0 <= c2 <= 1.0 or not math.isfinite(c2):
+    if not -1.0 <= c2 <= 1.0 or not isfinite(c2):
         raise ReachError(f"foot position ({px:.4f}, {pz:.4f}) m is out of reach "
                          f"(distance {math.sqrt(r2):.4f} m, reach {abs(l1 - l2):.4f}..{l1 + l2:.4f} m)")
-    q2 = math.acos(c2)
-    q1 = math.atan2(-px, -pz) - math.atan2(l2 * math.sin(q2), l1 + l2 * c2)
+    q2 = acos(c2)
+    q1 = atan2(-px, -pz) - atan2(l2 * sin(q2), l1 + l2 * c2)
     return q1, q2
 
 

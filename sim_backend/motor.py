@@ -35,6 +35,7 @@ Clear_Errors.
 from __future__ import annotations
 
 import math
+from math import floor   # not math.x(): compiled, a module's attribute is a lookup a call
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -42,7 +43,7 @@ import numpy as np
 from drivers.errors import FrameError
 from drivers.motor import JointMap, MotorSpec
 from drivers.protocols import mit, odrive
-from drivers.protocols.mit import ReplyLayout, Special
+from drivers.protocols.mit import ReplyLayout, Special, pack_reply, unpack_command
 from drivers.protocols.odrive import AxisState, CmdId, ControlMode
 
 if TYPE_CHECKING:
@@ -180,7 +181,7 @@ class Device:
         if r[self._i_stuck]:
             return self.stuck
         # the joint map's p of the true q, less the set-zero offset, to the encoder's step (kernel.cpp's)
-        p = math.floor((r[self._i_q] * self._p_per_q + self._p_at_q0 - r[self._i_p_zero]) * self._inv_step
+        p = floor((r[self._i_q] * self._p_per_q + self._p_at_q0 - r[self._i_p_zero]) * self._inv_step
                        + 0.5) * self.p_step_rad
         return p, r[self._i_v_est]   # the drive's own velocity estimate (kernel.cpp)
 
@@ -320,7 +321,7 @@ class MitDevice(Device):
         if is_remote:
             return []
         try:
-            cmd = mit.unpack_command(data, self.ranges, arbitration_id, clear_error=self._damiao)
+            cmd = unpack_command(data, self.ranges, arbitration_id, clear_error=self._damiao)
         except FrameError:
             self.malformed += 1
             return []
@@ -374,10 +375,10 @@ class MitDevice(Device):
         temp = self.temperature_C
         if self._damiao:
             status = self.error if self.error else (1 if self.motor_mode else 0)
-            return self.master_id, mit.pack_reply(self.motor_id, p, v, t, temp, status, self.ranges,
-                                                  self.dlc, self.layout, temp)
-        return self.master_id, mit.pack_reply(self.motor_id, p, v, t, temp, self.error, self.ranges,
-                                              self.dlc, self.layout)
+            return self.master_id, pack_reply(self.motor_id, p, v, t, temp, status, self.ranges,
+                                              self.dlc, self.layout, temp)
+        return self.master_id, pack_reply(self.motor_id, p, v, t, temp, self.error, self.ranges,
+                                          self.dlc, self.layout)
 
 
 class ODriveDevice(Device):

@@ -95,6 +95,7 @@ expected one.
 from __future__ import annotations
 
 import math
+from math import floor, isfinite   # not math.x(): compiled, a module's attribute is a lookup a call
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from typing import Any, Literal, Mapping, NamedTuple
@@ -252,7 +253,7 @@ class MitReply:
 def _require_finite(name: str, x) -> None:
     """NaN, inf or not a number at all: an EncodeError naming the field, never a frame."""
     try:
-        finite = math.isfinite(x)
+        finite = isfinite(x)
     except TypeError:
         raise EncodeError(name, x, "not a number") from None
     if not finite:
@@ -358,7 +359,7 @@ def _byte(name: str, x: float | None, lo: int, hi: int) -> int:
     if x is None:
         return 0
     _require_finite(name, x)
-    u = math.floor(x + 0.5)     # an int (x is finite)
+    u = floor(x + 0.5)     # an int (x is finite)
     return lo if u < lo else hi if u > hi else u
 
 
