@@ -324,10 +324,9 @@ def _big_receive_buffer(bus: can.BusABC) -> int | None:
     sock = getattr(bus, "socket", None)
     if sock is None:
         return None
-    try:
-        if os.geteuid() != 0:
-            raise PermissionError("SO_RCVBUFFORCE needs root")
-        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, TAP_RCVBUF_BYTES)
+    try:                  # past rmem_max as root only; else (or refused) as far as it allows
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE if os.geteuid() == 0 else socket.SO_RCVBUF,
+                        TAP_RCVBUF_BYTES)
     except OSError:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, TAP_RCVBUF_BYTES)
     return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
