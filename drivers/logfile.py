@@ -75,7 +75,7 @@ class RowColumns(Mapping):
     """Rows kept in memory (a sweep's telemetry, its truth), read as columns: ``{name: list}``,
     what ``read_log`` of the file would give. A column is built when it is first read, then
     kept: a run's evaluation reads a few of the telemetry's forty, and a transposition of every
-    row into every column cost a sweep's run 20-50 ms (bench/bench_offline.py)."""
+    row into every column cost a sweep's run 20-50 ms (as_log and the truth's, timed after a run)."""
 
     def __init__(self, names: Sequence[str], rows: Sequence[Sequence]) -> None:
         self._index = {n: i for i, n in enumerate(names)}

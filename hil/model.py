@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
-from numpy import dot
+from numpy import dot   # not np.dot(), as math's above
 
 from hil.control import solve2_terms   # (imported here, not per call: 0.6 us a tick)
 

@@ -182,7 +182,7 @@ class Device:
             return self.stuck
         # the joint map's p of the true q, less the set-zero offset, to the encoder's step (kernel.cpp's)
         p = floor((r[self._i_q] * self._p_per_q + self._p_at_q0 - r[self._i_p_zero]) * self._inv_step
-                       + 0.5) * self.p_step_rad
+                  + 0.5) * self.p_step_rad
         return p, r[self._i_v_est]   # the drive's own velocity estimate (kernel.cpp)
 
     def measured_torque(self) -> float:
