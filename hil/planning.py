@@ -217,9 +217,11 @@ class Trajectory:
         """(z, zdot, zddot, zdddot) at one time t, plain floats (the control loop's call)."""
         for t_start, t_stop, T, polys, (T_sq, T_cube) in self._segments:
             if t < t_stop:
-                break                      # else the last segment, s clamped to its end
-        s = (t - t_start) / T
-        s = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
+                s = (t - t_start) / T
+                s = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s   # before t0: held at the start
+                break
+        else:
+            s = 1.0                        # from t_end on: the last segment's end (not 1 - 1 ulp)
         c0, c1, c2, c3 = polys              # Horner on each derivative's coefficients in s
         z = zdot = zddot = zdddot = 0.0
         for c in c0:
@@ -239,14 +241,15 @@ class Trajectory:
         T^3."""
         n = self.order
         segments = []
-        t_start = self.t0
+        elapsed = 0.0        # the knots at t0 + the durations' running sum, as t_end and _locate
         for c, T in zip(self.coeffs.tolist(), self.durations):
             polys = []
             for r in range(4):
                 d = [c[j] * math.perm(j, r) for j in range(r, n + 1)]
                 polys.append(d[::-1] or [0.0])
-            segments.append((t_start, t_start + T, T, polys, (T ** 2, T ** 3)))
-            t_start += T
+            t_start = self.t0 + elapsed
+            elapsed += T
+            segments.append((t_start, self.t0 + elapsed, T, polys, (T ** 2, T ** 3)))
         return tuple(segments)
 
     def segment(self, i: int) -> "Trajectory":

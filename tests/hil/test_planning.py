@@ -120,5 +120,5 @@ def test_state_at_the_knots_and_outside_the_span():
     knot = tr.t0 + tr.durations[0]
     assert tr.state(knot) == tuple(tr.segment(1).state(knot))
     assert tr.state(tr.t0 - 1.0) == tr.state(tr.t0)
-    assert tr.state(tr.t_end + 1.0) == tr.state(tr.t_end) == tr.segment(1).state(tr.t_end)
+    assert tr.state(tr.t_end + 1.0) == tr.state(tr.t_end) == tr.segment(1).state(tr.segment(1).t_end)
     assert tr.t_end == tr.t0 + sum(tr.durations) and tr.duration == sum(tr.durations)
