@@ -73,8 +73,9 @@ set_target_properties(_kernel PROPERTIES CXX_EXTENSIONS OFF)
 install(TARGETS _kernel LIBRARY DESTINATION sim_backend)
 
 # The control tick's own Python, compiled (Cython, pure-Python mode: these same .py files, no
-# Cython syntax, no type declarations: every value stays a Python object, so every result is
-# the interpreter's, bit for bit). A wheel gets it by default (pip install ., pip wheel .): the
+# Cython syntax; the classes a .pxd beside a module declares become extension types, their
+# members typed `object`: every value stays a Python object, so every result is the
+# interpreter's, bit for bit). A wheel gets it by default (pip install ., pip wheel .): the
 # offline loop runs about 1.5x faster (bench/bench_offline.py). An editable install does not:
 # there the package's .py files are what runs, so an edit takes effect without a rebuild (the
 # compiled module would shadow it). -DHIL_COMPILE_TICK=ON|OFF overrides either
@@ -89,8 +90,8 @@ endif()
 option(HIL_COMPILE_TICK "compile the control tick's Python modules with Cython" ${_hil_compile_tick_default})
 set(HIL_TICK_MODULES
   hil/run.py hil/loop.py hil/estimation.py hil/sequence.py hil/hop.py hil/control.py hil/model.py
-  hil/planning.py
-  drivers/bus.py drivers/safety.py drivers/protocols/mit.py
+  hil/planning.py hil/telemetry.py
+  drivers/bus.py drivers/safety.py drivers/motor.py drivers/protocols/base.py drivers/protocols/mit.py
   sim_backend/server.py sim_backend/motor.py sim_backend/plant.py sim_backend/kernel.py
   sim_backend/truth.py)
 if(HIL_COMPILE_TICK)
@@ -106,12 +107,19 @@ if(HIL_COMPILE_TICK)
     get_filename_component(_name "${_mod}" NAME)
     get_filename_component(_dir "${_mod}" DIRECTORY)
     set(_c "${CMAKE_CURRENT_BINARY_DIR}/cython/${_target}.c")
+    # a .pxd beside the .py (the module's extension types) is Cython's input too
+    set(_deps "${CMAKE_CURRENT_SOURCE_DIR}/${src}")
+    if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_mod}.pxd")
+      list(APPEND _deps "${CMAKE_CURRENT_SOURCE_DIR}/${_mod}.pxd")
+    endif()
     add_custom_command(OUTPUT "${_c}"
       COMMAND "${Python_EXECUTABLE}" -m cython -3 --module-name "${_dotted}"
               -X annotation_typing=False -o "${_c}" "${CMAKE_CURRENT_SOURCE_DIR}/${src}"
-      DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${src}" VERBATIM)
+      DEPENDS ${_deps} VERBATIM)
     Python_add_library(${_target} MODULE WITH_SOABI "${_c}")
-    set_target_properties(${_target} PROPERTIES OUTPUT_NAME "${_name}")
+    # built in its package's directory: two packages' modules may share a name (motor)
+    set_target_properties(${_target} PROPERTIES OUTPUT_NAME "${_name}"
+                          LIBRARY_OUTPUT_DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/tick/${_dir}")
     # -O1: the code is calls into the interpreter, -O2 buys little and doubles the compile;
     # no FP contraction (a fused multiply-add would change a result's last bit on aarch64)
     target_compile_options(${_target} PRIVATE

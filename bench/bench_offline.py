@@ -19,17 +19,23 @@ import sys
 import time
 
 
-def _timed(cls, name: str, acc: dict, label: str) -> None:
-    f = getattr(cls, name)
+def _timed(module, cls_name: str, methods: dict[str, str], acc: dict) -> None:
+    """Time ``methods`` (name -> label) of ``module.cls_name`` by a subclass put in its place in
+    the module that builds it: a wheel's compiled classes are extension types, whose own
+    methods cannot be replaced (sim_backend/server.pxd and the others)."""
+    cls = getattr(module, cls_name)
     pc = time.perf_counter
 
-    def timed(*a, **k):
-        t = pc()
-        try:
-            return f(*a, **k)
-        finally:
-            acc[label] = acc.get(label, 0.0) + pc() - t
-    setattr(cls, name, timed)
+    def timing(f, label):
+        def timed(*a, **k):
+            t = pc()
+            try:
+                return f(*a, **k)
+            finally:
+                acc[label] = acc.get(label, 0.0) + pc() - t
+        return timed
+    setattr(module, cls_name, type(cls_name, (cls,), {name: timing(getattr(cls, name), label)
+                                                      for name, label in methods.items()}))
 
 
 def main(argv=None) -> int:
@@ -37,20 +43,18 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=3)
     args = p.parse_args(argv)
 
-    import drivers.bus as bus
+    import hil.run as run
     import hil.sequence as sequence
-    import sim_backend.server as server
+    import sim_backend.inprocess as inprocess
     from hil.benchmark import tick_build
     from hil.benchmark.components import offline_cpu
     from hil.config import load_config
-    from sim_backend.inprocess import InProcess
 
     acc: dict[str, float] = {}
-    _timed(server.Emulator, "handle", acc, "emulator")          # advance() runs inside handle()
-    _timed(sequence.RunSequence, "step", acc, "controller")
-    _timed(bus.MotorBus, "send", acc, "send")                   # handle() runs inside send()
-    _timed(bus.MotorBus, "collect", acc, "collect")
-    n, cpu = offline_cpu(load_config(), args.repeat, InProcess, warmed=acc.clear)   # the untimed run out
+    _timed(inprocess, "Emulator", {"handle": "emulator"}, acc)       # advance() runs inside handle()
+    _timed(sequence, "RunSequence", {"step": "controller"}, acc)
+    _timed(run, "MotorBus", {"send": "send", "collect": "collect"}, acc)   # handle() runs inside send()
+    n, cpu = offline_cpu(load_config(), args.repeat, inprocess.InProcess, warmed=acc.clear)   # the untimed run out
     us = {k: v / n * 1e6 for k, v in acc.items()}
     loop = cpu / n * 1e6
     parts = {"the controller's step (hil.sequence)": us["controller"],

@@ -2,7 +2,9 @@
 every module on the list is an extension module there, and a lockstep hop (controller, codec,
 emulator) run on it gives the editable install's results bit for bit (the modules are compiled
 in Cython's pure-Python mode: every value stays a Python object, every operation the
-interpreter's). It builds a whole wheel (the physics kernel too): about 2 minutes.
+interpreter's), and the classes a .pxd declares are extension types there (test_tick_pxd.py
+checks the declarations against the .py). It builds a whole wheel (the physics kernel too):
+about 2 minutes.
 """
 
 from __future__ import annotations
@@ -64,6 +66,12 @@ def test_the_wheels_compiled_tick_gives_the_same_hop(tmp_path):
         assert pure["files"][m].endswith(".py"), f"the editable install runs {m} from {pure['files'][m]}"
         assert compiled["files"][m].endswith(ext), f"the wheel's {m} is not compiled: {compiled['files'][m]}"
         assert compiled["files"][m].startswith(str(site))
+    from test_tick_pxd import declared, pxd_files       # the .pxd files' classes: extension types there only
+    for pxd in pxd_files():
+        mod = ".".join(pxd.relative_to(ROOT).with_suffix("").parts)
+        for name in declared(pxd):
+            assert compiled["extension_types"][f"{mod}.{name}"], f"the wheel's {mod}.{name} is not an extension type"
+            assert not pure["extension_types"][f"{mod}.{name}"], f"the editable install's {mod}.{name} is one"
     for i, (p, c) in enumerate(zip(pure["runs"], compiled["runs"])):
         for part, a, b in zip(("summary", "telemetry", "truth"), p, c):
             assert same(a, b), f"run {i}: the compiled tick's {part} differs from the editable install's"

@@ -1,6 +1,7 @@
 """Run by test_compiled_tick.py in a child process: the lockstep hop of two configs (the sweep's
-single run: controller, codec and emulator in this process), and which of the control tick's
-modules are compiled; pickled to argv[1].
+single run: controller, codec and emulator in this process), which of the control tick's
+modules are compiled, and which of their classes are extension types (the .pxd files'); pickled
+to argv[1].
 
     python tick_runs.py OUT PREFIX MODULES
 
@@ -16,6 +17,7 @@ import pickle
 import sys
 from collections.abc import Mapping
 
+HEAPTYPE = 1 << 9                  # Py_TPFLAGS_HEAPTYPE: a class statement's type, not an extension type's
 TIMING = ("compute_us", "cycle_us", "bus_us", "cycle_lateness_us", "held_s")   # wall-clock columns
 
 
@@ -34,6 +36,9 @@ def main(out: str, prefix: str | None, modules: list[str]) -> None:
     from sim_backend.inprocess import InProcess
 
     files = {m: importlib.import_module(m).__file__ for m in modules}
+    extension_types = {f"{m}.{name}": not cls.__flags__ & HEAPTYPE
+                       for m in modules for name, cls in vars(sys.modules[m]).items()
+                       if isinstance(cls, type) and cls.__module__ == m}
     runs = []
     for values, seed, hops in (({}, 1, 1),
                                ({"emulator.plant.links.body.mass_scale": 1.1, "hop.v1_m_s": 1.9}, 3, 2)):
@@ -41,7 +46,7 @@ def main(out: str, prefix: str | None, modules: list[str]) -> None:
         res, log, truth = simulate(cfg, hops=hops, emulator=InProcess)
         runs.append((_without_timing(res.summary), _without_timing(log), _without_timing(truth)))   # dicts
     with open(out, "wb") as f:
-        pickle.dump({"files": files, "runs": runs}, f)
+        pickle.dump({"files": files, "extension_types": extension_types, "runs": runs}, f)
 
 
 if __name__ == "__main__":
