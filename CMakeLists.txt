@@ -92,8 +92,9 @@ set(HIL_TICK_MODULES
   hil/run.py hil/loop.py hil/estimation.py hil/sequence.py hil/hop.py hil/control.py hil/model.py
   hil/planning.py hil/telemetry.py
   drivers/bus.py drivers/safety.py drivers/motor.py drivers/protocols/base.py drivers/protocols/mit.py
-  sim_backend/server.py sim_backend/motor.py sim_backend/plant.py sim_backend/kernel.py
-  sim_backend/truth.py)
+  sim_backend/server.py sim_backend/motor.py sim_backend/plant.py sim_backend/truth.py)
+# not sim_backend/kernel.py: `python -m sim_backend.kernel` (the kernel's check, cibuildwheel's
+# test-command) needs its code object, which a compiled module has not; its per-tick work is C++
 if(HIL_COMPILE_TICK)
   check_language(C)
   if(NOT CMAKE_C_COMPILER)
