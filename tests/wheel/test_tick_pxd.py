@@ -1,8 +1,10 @@
 """The tick's .pxd files (Cython's declarations beside a compiled module, CMakeLists.txt
 HIL_COMPILE_TICK) against their .py: every class they declare exists there as a plain class,
-and its declared members are exactly the attributes its methods set on self. A member missing
-from the .pxd would still work (each root declares ``__dict__``) but silently take the slow
-path again; one the .py no longer sets is stale. No build needed: the .py and .pxd are read."""
+and its declared members are exactly the attributes its methods set on self (a class with
+``__slots__``: exactly its slots, and no ``__dict__``, so both builds refuse any other). A member
+missing from the .pxd would still work (every other root declares ``__dict__``) but silently
+take the slow path again; one the .py no longer sets is stale. A ``cpdef`` method exists and
+holds no closure (Cython has none there). No build needed: the .py and .pxd are read."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from test_compiled_tick import ROOT, tick_modules
 
 CLASS = re.compile(r"^cdef class (\w+)(?:\((\w+)\))?:\n((?:    .*\n|\n)*)", re.M)
 MEMBER = re.compile(r"^    cdef (?:public )?(?:object|dict) (.+)$", re.M)
+CPDEF = re.compile(r"^    cpdef (\w+)\(", re.M)
 
 
 def pxd_files() -> list[Path]:
@@ -24,6 +27,18 @@ def declared(pxd: Path) -> dict[str, tuple[str | None, set[str]]]:
     """class -> (its base in the .pxd, its members)"""
     return {name: (base, {n.strip() for line in MEMBER.findall(body) for n in line.split(",")})
             for name, base, body in CLASS.findall(pxd.read_text())}
+
+
+def cpdefs(pxd: Path) -> dict[str, list[str]]:
+    """class -> its methods declared cpdef"""
+    return {name: CPDEF.findall(body) for name, _, body in CLASS.findall(pxd.read_text())}
+
+
+def slots(node: ast.ClassDef) -> set[str] | None:
+    for item in node.body:
+        if isinstance(item, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__slots__" for t in item.targets):
+            return set(ast.literal_eval(item.value))
+    return None
 
 
 def class_names(node: ast.ClassDef) -> set[str]:
@@ -74,11 +89,27 @@ def test_each_declared_class_sets_exactly_its_declared_members():
                 inherited_members |= decl[b][1]
                 b = decl[b][0]
             own = class_names(node) | inherited_class
-            assert "__slots__" not in own, f"{where}: {name} has __slots__ (its members are the .pxd's)"
-            if base is None:
+            public = members - {"__dict__", "__weakref__"}
+            if slots(node) is not None:
+                assert public == slots(node) and "__dict__" not in members, \
+                    f"{where}: {name}'s members are not its __slots__ alone"
+            elif base is None:
                 assert {"__dict__"} <= members, f"{where}: {name} declares no `cdef dict __dict__`"
             stores = self_stores(node) - own - inherited_members
-            public = members - {"__dict__", "__weakref__"}
             assert not stores - public, f"{where}: {name} sets {sorted(stores - public)}, not declared"
             assert not public - stores, f"{where}: {name} declares {sorted(public - stores)}, never set in the .py"
             assert not public & inherited_members, f"{where}: {name} redeclares {sorted(public & inherited_members)}"
+
+
+def test_each_cpdef_method_is_a_method_of_its_class_without_a_closure():
+    for pxd in pxd_files():
+        where = pxd.relative_to(ROOT)
+        classes = {n.name: n for n in ast.parse(pxd.with_suffix(".py").read_text()).body
+                   if isinstance(n, ast.ClassDef)}
+        for name, methods in cpdefs(pxd).items():
+            defs = {f.name: f for f in classes[name].body if isinstance(f, ast.FunctionDef)}
+            for method in methods:
+                assert method in defs, f"{where}: {name}.{method} is declared cpdef but not defined"
+                inner = [n for n in ast.walk(defs[method]) if n is not defs[method] and isinstance(
+                    n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda, ast.GeneratorExp))]
+                assert not inner, f"{where}: {name}.{method} is cpdef and holds a closure (line {inner[0].lineno})"
