@@ -1,7 +1,6 @@
-# Cython reads this beside the .py when a wheel compiles the control tick (CMakeLists.txt,
-# HIL_COMPILE_TICK): the classes below become extension types whose attributes are C struct
-# members, so a method's self.x is a load, not a dict lookup (docs/design.md, "Speed"). The .py
-# stays the source; __dict__ keeps any other attribute working. Without Cython it is not read.
+# Cython's declarations for this module in a wheel's compiled tick (CMakeLists.txt HIL_COMPILE_TICK;
+# why and the rules: docs/design.md, "Speed"). The .py is the source; tests/wheel/test_tick_pxd.py
+# holds the two in step. Without Cython it is not read.
 
 cdef class Device:
     cdef dict __dict__

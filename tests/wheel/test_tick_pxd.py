@@ -90,8 +90,9 @@ def test_each_declared_class_sets_exactly_its_declared_members():
                 b = decl[b][0]
             own = class_names(node) | inherited_class
             public = members - {"__dict__", "__weakref__"}
-            if slots(node) is not None:
-                assert public == slots(node) and "__dict__" not in members, \
+            slotted = slots(node)
+            if slotted is not None:
+                assert public == slotted and "__dict__" not in members, \
                     f"{where}: {name}'s members are not its __slots__ alone"
             elif base is None:
                 assert {"__dict__"} <= members, f"{where}: {name} declares no `cdef dict __dict__`"
