@@ -43,7 +43,9 @@ Public API::
                                  stored command), refuse if outside the soft
                                  limits (SoftLimitFault) or silent
                                  (WatchdogFault), enter motor mode, then hold
-                                 the measured position with zero gains.
+                                 the measured position with zero gains (the
+                                 query and the hold: safety.enable_retries
+                                 tries each for a motor whose reply is missing).
         disable(joints=None), damp(joints=None) -> list[JointState]
         set_zero(joint) -> JointState   joint must not be enabled; sends the
                                  zero frame, waits safety.zero_settle_s,
@@ -840,10 +842,15 @@ class MotorBus:
         # 3. motor mode; replies (if the protocol sends any) refresh the position
         self._engaged = True
         self._run(targets, lambda m: m.adapter.enable_frames(), timeout, required=False)
-        # 4. first command: hold the measured position with zero gains
-        self._run(targets, lambda m: m.adapter.hold_frames(m.reading), timeout,
-                  required=False)
-        silent = [m for m in targets if not m.fresh]
+        # 4. first command: hold the measured position with zero gains, again to those whose
+        #    reply missed its window (a loaded host or drive): a zero-gain hold is harmless twice
+        silent = list(targets)
+        for _ in range(self.safety.enable_retries):
+            self._run(silent, lambda m: m.adapter.hold_frames(m.reading), timeout,
+                      required=False)
+            silent = [m for m in silent if not m.fresh]
+            if not silent:
+                break
         for m in targets:
             m.last_frames = None
             m.stats.consecutive_missing = 0
@@ -852,7 +859,8 @@ class MotorBus:
                 m.last_frames = m.adapter.hold_frames(m.reading)
         if silent:
             self._run(silent, lambda m: m.adapter.disable_frames(), timeout, required=False)
-            raise WatchdogFault("no reply to the first command after enable", silent[0].joint)
+            raise WatchdogFault(f"no reply to the first command after enable "
+                                f"({self.safety.enable_retries} tries)", silent[0].joint)
         return self.last_states
 
     def disable(self, joints: Iterable[str] | None = None) -> list[JointState]:

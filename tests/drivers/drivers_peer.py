@@ -3,7 +3,8 @@
 It uses the SAME codecs' server side (``mit.decode_command`` /
 ``mit.encode_reply``, ``odrive.decode_*`` / ``odrive.encode_*``) and records
 every frame it receives, so tests can assert what the host put on the bus.
-Knobs: silent motors, delayed replies, malformed replies, error frames.
+Knobs: silent motors, delayed replies, malformed replies, error frames, a number of
+motor-mode commands a MIT motor leaves unanswered (``MitMotor.unanswered``).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ class MitMotor:
     error: int = 0
     motor_mode: bool = False
     zero_delay_s: float = 0.0
+    unanswered: int = 0     # the next commands in motor mode it obeys but does not answer
     last_command: mit.MitCommand | None = None
     commands_in_motor_mode: list = field(default_factory=list)
 
@@ -183,6 +185,9 @@ class MotorPeer(threading.Thread):
                 m.t_Nm = max(m.ranges.t_min_Nm, min(m.ranges.t_max_Nm,
                              c.kp * (c.p_des_rad - m.p_rad) + c.kd * (c.v_des_rad_s - m.v_rad_s)
                              + c.t_ff_Nm))
+                if m.unanswered > 0:
+                    m.unanswered -= 1
+                    return
         self._mit_reply(m)
 
     def _handle_odrive(self, a: ODriveAxis, cmd: int, msg: can.Message) -> None:

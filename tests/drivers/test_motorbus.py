@@ -138,6 +138,31 @@ def test_enable_silent_motor_is_a_watchdog_fault(peers, channel):
         assert e.value.joint == "j1"
 
 
+def test_enable_holds_again_where_the_first_hold_went_unanswered(peers, channel):
+    peer, mb = make(peers, channel, n=2)
+    peer.mit[2].unanswered = FAST.enable_retries - 1   # a loaded drive misses those windows
+    with mb:
+        mb.enable()
+        assert mb.modes == {"j0": "enabled", "j1": "enabled"}
+        after_enter = [c for c in peer.mit[2].commands_in_motor_mode]
+        assert len(after_enter) == FAST.enable_retries          # the hold, again and again
+        assert all(c.kp == 0.0 and c.kd == 0.0 for c in after_enter)
+        assert len(peer.mit[1].commands_in_motor_mode) == 1     # j0 answered: held once
+
+
+def test_enable_gives_up_on_a_motor_that_never_answers_the_hold(peers, channel):
+    peer, mb = make(peers, channel, n=2)
+    peer.mit[2].unanswered = FAST.enable_retries
+    with mb:
+        with pytest.raises(WatchdogFault, match="first command after enable") as e:
+            mb.enable()
+        assert e.value.joint == "j1"
+        assert mb.modes["j1"] == "disabled"
+        assert len(peer.mit[2].commands_in_motor_mode) == FAST.enable_retries
+    assert_safe_stop(peer, 2)
+    assert not peer.mit[2].motor_mode
+
+
 def test_disabled_joints_are_queried_not_enabled(peers, channel):
     peer, mb = make(peers, channel)
     with mb:
