@@ -35,3 +35,5 @@ cdef class MotorBus:
     cpdef _drain(self, _Bus b)
     @cython.locals(m=_Motor)
     cpdef _dispatch(self, _Bus b, msg)
+    @cython.locals(m=_Motor, b=_Bus)
+    cpdef _finish(self, required, check)

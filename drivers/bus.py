@@ -766,14 +766,18 @@ class MotorBus:
                 if off is not None or self.safety.error_frames_fatal:
                     faults.append(BusFault(f"bus-off ({off})" if off is not None else text,
                                            b.channel))
-                    damp.extend(m for m in b.motors if m.mode is Mode.ENABLED)
+                    for m in b.motors:     # a loop, not a generator: a cpdef (bus.pxd) has none
+                        if m.mode is _ENABLED:
+                            damp.append(m)
             try:
                 state = b.bus.state
             except NotImplementedError:
                 continue
             if state is _BUS_ERROR:
                 faults.append(BusFault("controller in error state (bus-off)", b.channel))
-                damp.extend(m for m in b.motors if m.mode is Mode.ENABLED)
+                for m in b.motors:
+                    if m.mode is _ENABLED:
+                        damp.append(m)
             elif state is _BUS_PASSIVE:
                 b.stats.passive_states += 1
         if faults:
