@@ -101,6 +101,9 @@ if(HIL_COMPILE_TICK)
     message(FATAL_ERROR " hil: compiling the control tick's modules needs a C compiler: apt install gcc (or set CC), or build with -C cmake.define.HIL_COMPILE_TICK=OFF")
   endif()
   enable_language(C)
+  file(GLOB HIL_TICK_PXD CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/hil/*.pxd"
+       "${CMAKE_CURRENT_SOURCE_DIR}/drivers/*.pxd" "${CMAKE_CURRENT_SOURCE_DIR}/drivers/protocols/*.pxd"
+       "${CMAKE_CURRENT_SOURCE_DIR}/sim_backend/*.pxd")
   foreach(src IN LISTS HIL_TICK_MODULES)
     string(REGEX REPLACE "\\.py$" "" _mod "${src}")        # hil/run
     string(REPLACE "/" "." _dotted "${_mod}")                # hil.run
@@ -108,11 +111,9 @@ if(HIL_COMPILE_TICK)
     get_filename_component(_name "${_mod}" NAME)
     get_filename_component(_dir "${_mod}" DIRECTORY)
     set(_c "${CMAKE_CURRENT_BINARY_DIR}/cython/${_target}.c")
-    # a .pxd beside the .py (the module's extension types) is Cython's input too
-    set(_deps "${CMAKE_CURRENT_SOURCE_DIR}/${src}")
-    if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_mod}.pxd")
-      list(APPEND _deps "${CMAKE_CURRENT_SOURCE_DIR}/${_mod}.pxd")
-    endif()
+    # the .pxd files (the modules' extension types) are Cython's input too: its own, and the
+    # ones it cimports (sim_backend/server.pxd takes motor.pxd's Device)
+    set(_deps "${CMAKE_CURRENT_SOURCE_DIR}/${src}" ${HIL_TICK_PXD})
     add_custom_command(OUTPUT "${_c}"
       COMMAND "${Python_EXECUTABLE}" -m cython -3 --module-name "${_dotted}"
               -X annotation_typing=False -o "${_c}" "${CMAKE_CURRENT_SOURCE_DIR}/${src}"

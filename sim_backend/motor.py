@@ -310,7 +310,7 @@ class MitDevice(Device):
         self._r[self._i_mode] = self.MODE_MIT if self.motor_mode and not self.error else self.MODE_OFF
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
-        out = super().tick(t_s, dt_s)
+        out = Device.tick(self, t_s, dt_s)   # not super(): a cpdef (motor.pxd) has no __class__ cell
         if (self.timeout_s > 0.0 and not self.timed_out
                 and t_s - self.last_frame_t_s > self.timeout_s):
             self.kp = self.kd = self.t_ff = 0.0
@@ -461,7 +461,7 @@ class ODriveDevice(Device):
             self._mode = self.MODE_VEL
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
-        out = super().tick(t_s, dt_s)
+        out = Device.tick(self, t_s, dt_s)   # not super(): a cpdef (motor.pxd) has no __class__ cell
         if (self.timeout_s > 0.0 and self.axis_state == AxisState.CLOSED_LOOP_CONTROL
                 and t_s - self.last_frame_t_s > self.timeout_s):
             self.set_error(ODRIVE_ERRORS["watchdog"])

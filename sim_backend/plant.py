@@ -215,8 +215,15 @@ class Plant:
     def qdot(self) -> list[float]:
         return self.state()[3]
 
-    q_joint = q            # joint-map order, plain floats
-    qdot_joint = qdot
+    @property
+    def q_joint(self) -> list[float]:
+        """q (joint-map order, plain floats): a property of its own, not ``q_joint = q`` (a class
+        body naming its own members cannot be an extension type: sim_backend/plant.pxd)."""
+        return self.state()[2]
+
+    @property
+    def qdot_joint(self) -> list[float]:
+        return self.state()[3]
 
     @property
     def weight_N(self) -> float:

@@ -4,7 +4,8 @@ and its declared members are exactly the attributes its methods set on self (a c
 ``__slots__``: exactly its slots, and no ``__dict__``, so both builds refuse any other). A member
 missing from the .pxd would still work (every other root declares ``__dict__``) but silently
 take the slow path again; one the .py no longer sets is stale. A ``cpdef`` method exists and
-holds no closure (Cython has none there). No build needed: the .py and .pxd are read."""
+holds no closure and no zero-argument ``super()`` (Cython has neither there: the second fails
+only when called, "super(): __class__ cell not found"). No build needed: the .py and .pxd are read."""
 
 from __future__ import annotations
 
@@ -14,6 +15,9 @@ from pathlib import Path
 
 from test_compiled_tick import ROOT, tick_modules
 
+# Roots without __dict__ (only their members, as a slotted class): each cpdef call on an instance
+# with a dict first looks for a Python override (sim_backend/motor.pxd says why it matters there)
+CLOSED = {("sim_backend/motor.pxd", "Device")}
 CLASS = re.compile(r"^cdef class (\w+)(?:\((\w+)\))?:\n((?:    .*\n|\n)*)", re.M)
 MEMBER = re.compile(r"^    cdef (?:public )?(?:object|dict) (.+)$", re.M)
 CPDEF = re.compile(r"^    cpdef (\w+)\(", re.M)
@@ -94,15 +98,17 @@ def test_each_declared_class_sets_exactly_its_declared_members():
             if slotted is not None:
                 assert public == slotted and "__dict__" not in members, \
                     f"{where}: {name}'s members are not its __slots__ alone"
-            elif base is None:
+            elif base is None and (str(where), name) not in CLOSED:
                 assert {"__dict__"} <= members, f"{where}: {name} declares no `cdef dict __dict__`"
+            elif (str(where), name) in CLOSED:
+                assert "__dict__" not in members, f"{where}: {name} is in CLOSED and declares __dict__"
             stores = self_stores(node) - own - inherited_members
             assert not stores - public, f"{where}: {name} sets {sorted(stores - public)}, not declared"
             assert not public - stores, f"{where}: {name} declares {sorted(public - stores)}, never set in the .py"
             assert not public & inherited_members, f"{where}: {name} redeclares {sorted(public & inherited_members)}"
 
 
-def test_each_cpdef_method_is_a_method_of_its_class_without_a_closure():
+def test_each_cpdef_method_is_a_method_of_its_class_without_a_closure_or_bare_super():
     for pxd in pxd_files():
         where = pxd.relative_to(ROOT)
         classes = {n.name: n for n in ast.parse(pxd.with_suffix(".py").read_text()).body
@@ -114,3 +120,7 @@ def test_each_cpdef_method_is_a_method_of_its_class_without_a_closure():
                 inner = [n for n in ast.walk(defs[method]) if n is not defs[method] and isinstance(
                     n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda, ast.GeneratorExp))]
                 assert not inner, f"{where}: {name}.{method} is cpdef and holds a closure (line {inner[0].lineno})"
+                bare = [n for n in ast.walk(defs[method]) if isinstance(n, ast.Call)
+                        and isinstance(n.func, ast.Name) and n.func.id == "super" and not n.args]
+                assert not bare, (f"{where}: {name}.{method} is cpdef and calls super() without "
+                                  f"arguments (line {bare[0].lineno}): name the base class")
