@@ -819,6 +819,20 @@ class MotorBus:
         return self._exchange(self.reply_timeout_s if timeout_s is None else timeout_s,
                               required, check)
 
+    def _until_answered(self, targets: list[_Motor], frames_of: Callable[[_Motor], list[Frame]],
+                        timeout_s: float) -> list[_Motor]:
+        """Exchanges of ``frames_of`` until each target has answered one (at most
+        safety.enable_retries); the targets that never did. Each try goes to every target, not
+        only the silent ones: every exchange is one round, a frame per motor, as a control cycle
+        is (a lockstep emulator counts its periods by them, a bus trace its cycles)."""
+        answered: set[int] = set()
+        for _ in range(self.safety.enable_retries):
+            self._run(targets, frames_of, timeout_s, required=False)
+            answered.update(id(m) for m in targets if m.fresh)
+            if len(answered) == len(targets):
+                break
+        return [m for m in targets if id(m) not in answered]
+
     def enable(self, joints: Iterable[str] | None = None,
                timeout_s: float | None = None) -> list[JointState]:
         """Enter motor mode without the initial kick (see module docstring)."""
@@ -828,12 +842,7 @@ class MotorBus:
             return self.last_states
         timeout = max(self.reply_timeout_s, 0.002) if timeout_s is None else timeout_s
         # 1. zero-gain query (damping for a damped joint) until every target has answered
-        todo = list(targets)
-        for _ in range(self.safety.enable_retries):
-            self._run(todo, _Motor.mode_frames, timeout, required=False)
-            todo = [m for m in todo if not m.fresh]
-            if not todo:
-                break
+        todo = self._until_answered(targets, _Motor.mode_frames, timeout)
         if todo:
             raise WatchdogFault("no reply to the query before enable", todo[0].joint)
         # 2. soft limits: never enable a joint that is already outside them
@@ -846,15 +855,9 @@ class MotorBus:
         # 3. motor mode; replies (if the protocol sends any) refresh the position
         self._engaged = True
         self._run(targets, lambda m: m.adapter.enable_frames(), timeout, required=False)
-        # 4. first command: hold the measured position with zero gains, again to those whose
-        #    reply missed its window (a loaded host or drive): a zero-gain hold is harmless twice
-        silent = list(targets)
-        for _ in range(self.safety.enable_retries):
-            self._run(silent, lambda m: m.adapter.hold_frames(m.reading), timeout,
-                      required=False)
-            silent = [m for m in silent if not m.fresh]
-            if not silent:
-                break
+        # 4. first command: hold the measured position with zero gains, again while a reply
+        #    missed its window (a loaded host or drive): a zero-gain hold is harmless twice
+        silent = self._until_answered(targets, lambda m: m.adapter.hold_frames(m.reading), timeout)
         for m in targets:
             m.last_frames = None
             m.stats.consecutive_missing = 0

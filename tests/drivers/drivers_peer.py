@@ -4,7 +4,7 @@ It uses the SAME codecs' server side (``mit.decode_command`` /
 ``mit.encode_reply``, ``odrive.decode_*`` / ``odrive.encode_*``) and records
 every frame it receives, so tests can assert what the host put on the bus.
 Knobs: silent motors, delayed replies, malformed replies, error frames, a number of
-motor-mode commands a MIT motor leaves unanswered (``MitMotor.unanswered``).
+commands a MIT motor leaves unanswered (``MitMotor.unanswered``, ``unanswered_rest``).
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ class MitMotor:
     motor_mode: bool = False
     zero_delay_s: float = 0.0
     unanswered: int = 0     # the next commands in motor mode it obeys but does not answer
+    unanswered_rest: int = 0   # ... and in rest mode (the queries before enable)
     last_command: mit.MitCommand | None = None
     commands_in_motor_mode: list = field(default_factory=list)
 
@@ -188,6 +189,9 @@ class MotorPeer(threading.Thread):
                 if m.unanswered > 0:
                     m.unanswered -= 1
                     return
+            elif m.unanswered_rest > 0:
+                m.unanswered_rest -= 1
+                return
         self._mit_reply(m)
 
     def _handle_odrive(self, a: ODriveAxis, cmd: int, msg: can.Message) -> None:

@@ -144,10 +144,24 @@ def test_enable_holds_again_where_the_first_hold_went_unanswered(peers, channel)
     with mb:
         mb.enable()
         assert mb.modes == {"j0": "enabled", "j1": "enabled"}
-        after_enter = [c for c in peer.mit[2].commands_in_motor_mode]
-        assert len(after_enter) == FAST.enable_retries          # the hold, again and again
-        assert all(c.kp == 0.0 and c.kd == 0.0 for c in after_enter)
-        assert len(peer.mit[1].commands_in_motor_mode) == 1     # j0 answered: held once
+        for mid in (1, 2):      # every try to every motor (one round each), zero gains each time
+            held = peer.mit[mid].commands_in_motor_mode
+            assert len(held) == FAST.enable_retries and all(c.kp == 0.0 and c.kd == 0.0 for c in held)
+
+
+def test_every_enable_retry_is_a_whole_round(peers, channel):
+    """A retry asks every motor again, not only the silent one: each exchange is one frame per
+    motor, as a control cycle's (a lockstep emulator advances its period by them; a partial
+    round put its period boundary between two joints' frames for the rest of the run)."""
+    peer, mb = make(peers, channel, n=2)
+    peer.mit[1].unanswered_rest = 1      # j0 misses the first query's window
+    peer.mit[2].unanswered = 1           # j1 misses the first hold's
+    with mb:
+        mb.enable()
+        assert mb.modes == {"j0": "enabled", "j1": "enabled"}
+        ids = [r.arbitration_id for r in peer.received]
+    assert ids == [1, 2] * (len(ids) // 2), ids     # query, query, enter, hold, hold: in rounds
+    assert len(ids) == 2 * 5
 
 
 def test_enable_gives_up_on_a_motor_that_never_answers_the_hold(peers, channel):
