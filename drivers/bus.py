@@ -44,8 +44,9 @@ Public API::
                                  limits (SoftLimitFault) or silent
                                  (WatchdogFault), enter motor mode, then hold
                                  the measured position with zero gains (the
-                                 query and the hold: safety.enable_retries
-                                 tries each for a motor whose reply is missing).
+                                 query and the hold: up to
+                                 safety.enable_retries tries each while a
+                                 reply is missing, every try to every motor).
         disable(joints=None), damp(joints=None) -> list[JointState]
         set_zero(joint) -> JointState   joint must not be enabled; sends the
                                  zero frame, waits safety.zero_settle_s,
