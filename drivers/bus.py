@@ -767,18 +767,15 @@ class MotorBus:
                 if off is not None or self.safety.error_frames_fatal:
                     faults.append(BusFault(f"bus-off ({off})" if off is not None else text,
                                            b.channel))
-                    for m in b.motors:     # a loop, not a generator: a cpdef (bus.pxd) has none
-                        if m.mode is _ENABLED:
-                            damp.append(m)
+                    # a list, not a generator: a cpdef (bus.pxd) holds no closure
+                    damp.extend([m for m in b.motors if m.mode is _ENABLED])
             try:
                 state = b.bus.state
             except NotImplementedError:
                 continue
             if state is _BUS_ERROR:
                 faults.append(BusFault("controller in error state (bus-off)", b.channel))
-                for m in b.motors:
-                    if m.mode is _ENABLED:
-                        damp.append(m)
+                damp.extend([m for m in b.motors if m.mode is _ENABLED])
             elif state is _BUS_PASSIVE:
                 b.stats.passive_states += 1
         if faults:

@@ -461,7 +461,7 @@ class ODriveDevice(Device):
             self._mode = self.MODE_VEL
 
     def tick(self, t_s: float, dt_s: float) -> list[Reply]:
-        out = Device.tick(self, t_s, dt_s)   # not super(): a cpdef (motor.pxd) has no __class__ cell
+        out = super().tick(t_s, dt_s)
         if (self.timeout_s > 0.0 and self.axis_state == AxisState.CLOSED_LOOP_CONTROL
                 and t_s - self.last_frame_t_s > self.timeout_s):
             self.set_error(ODRIVE_ERRORS["watchdog"])

@@ -98,10 +98,10 @@ def test_each_declared_class_sets_exactly_its_declared_members():
             if slotted is not None:
                 assert public == slotted and "__dict__" not in members, \
                     f"{where}: {name}'s members are not its __slots__ alone"
-            elif base is None and (str(where), name) not in CLOSED:
-                assert {"__dict__"} <= members, f"{where}: {name} declares no `cdef dict __dict__`"
             elif (str(where), name) in CLOSED:
                 assert "__dict__" not in members, f"{where}: {name} is in CLOSED and declares __dict__"
+            elif base is None:
+                assert {"__dict__"} <= members, f"{where}: {name} declares no `cdef dict __dict__`"
             stores = self_stores(node) - own - inherited_members
             assert not stores - public, f"{where}: {name} sets {sorted(stores - public)}, not declared"
             assert not public - stores, f"{where}: {name} declares {sorted(public - stores)}, never set in the .py"
