@@ -91,7 +91,7 @@ class _Structure:
     A: np.ndarray            # all constraint rows (with the redundant ones), equilibrated
     row_scale: np.ndarray    # the factor each row (and its right-hand side) was scaled by
     keep: np.ndarray         # indices of an independent subset of rows
-    kkt_lu: tuple            # LU factors of the reduced KKT matrix
+    solution: np.ndarray     # (n_var, rows of A): the coefficients are solution @ b (b scaled as A)
     n_var: int
 
 
@@ -148,8 +148,14 @@ def _build_structure(n: int, durations: tuple[float, ...], masks: tuple) -> _Str
         raise PlanningError("under-constrained: the conditions do not fix a unique trajectory "
                             "(give at least position, velocity and acceleration at some knot "
                             "of every jerk-free direction)")
+    # The right-hand side is (0, b_kept): the solution is linear in b, so the KKT system is solved
+    # once here for each kept row (LU), and a plan is one product (no LU solve per plan).
+    E = np.zeros((nv + nc, nc))
+    E[nv:, :] = np.eye(nc)
+    solution = np.zeros((nv, len(A)))
+    solution[:, keep] = sla.lu_solve(sla.lu_factor(K), E)[:nv]
     return _Structure(n=n, durations=durations, masks=masks, A=A, row_scale=row_scale, keep=keep,
-                      kkt_lu=sla.lu_factor(K), n_var=nv)
+                      solution=solution, n_var=nv)
 
 
 @lru_cache(maxsize=256)
@@ -158,6 +164,7 @@ def _structure(n: int, durations: tuple[float, ...], masks: tuple) -> _Structure
 
 
 def _rhs(st: _Structure, knots: Sequence[Knot]) -> np.ndarray:
+    """The constraint rows' right-hand side, scaled as A's rows."""
     k = len(st.durations)
     b: list[float] = []
     for i, knot in enumerate(knots):
@@ -298,11 +305,9 @@ def min_jerk(knots: Sequence[Knot], durations: Sequence[float], order: int = 5, 
     masks = tuple(kn.mask for kn in knots)
     st = _structure(order, durations, masks)
     b = _rhs(st, knots)
-    nv = st.n_var
-    rhs = np.concatenate([np.zeros(nv), b[st.keep]])
-    x = sla.lu_solve(st.kkt_lu, rhs)[:nv]
+    x = st.solution @ b
     resid = st.A @ x - b
-    if resid.size and np.max(np.abs(resid)) > 1e-7 * max(1.0, np.max(np.abs(b))):
+    if resid.size and np.abs(resid).max() > 1e-7 * max(1.0, np.abs(b).max()):
         bad = int(np.argmax(np.abs(resid)))
         raise PlanningError(f"inconsistent conditions: constraint row {bad} is violated by "
                             f"{resid[bad]:.3g} (a knot condition contradicts another)")
