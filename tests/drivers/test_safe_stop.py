@@ -202,18 +202,13 @@ def test_a_host_descheduled_past_the_deadline_still_waits_for_the_confirmations(
     process that wakes up past the deadline (a loaded host) still gives the drivers time."""
     peer, mb = two_motors(peers, channel, safety=SafetyConfig(damp_hold_s=0.0))
     run_a_little(mb)
-    stalled = [0.0]
-    monkeypatch.setattr(bus_module, "_monotonic", lambda: time.monotonic() + stalled[0])
-    send = MotorBus._stop_send
+    # the clock a second on from the moment the first disable frame has gone out (read back from
+    # the stop's own count): the process descheduled right after sending it. A module attribute,
+    # not a method of MotorBus patched, so that this runs on a wheel's compiled MotorBus too.
+    def monotonic():
+        return time.monotonic() + (1.0 if any(m.stop.disable_sent for m in mb._motors) else 0.0)
 
-    def send_then_stall(self, motors, frames_of, what, interval_s):
-        now = send(self, motors, frames_of, what, interval_s)
-        if what == "disable" and motors:
-            stalled[0] += 1.0       # a second gone before the process runs again
-            return bus_module._monotonic()
-        return now
-
-    monkeypatch.setattr(MotorBus, "_stop_send", send_then_stall)
+    monkeypatch.setattr(bus_module, "_monotonic", monotonic)
     mb.close()
     assert mb.stop_report.ok, mb.stop_report.message()
 

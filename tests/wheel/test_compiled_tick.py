@@ -3,13 +3,16 @@ every module on the list is an extension module there, and a lockstep hop (contr
 emulator) run on it gives the editable install's results bit for bit (the modules are compiled
 in Cython's pure-Python mode: every value stays a Python object, every operation the
 interpreter's), and the classes a .pxd declares are extension types there (test_tick_pxd.py
-checks the declarations against the .py). It builds a whole wheel (the physics kernel too):
-about 2 minutes.
+checks the declarations against the .py); and on it the fault matrix (``hil faults --quick``)
+detects every fault and stops the motors, and tests/drivers passes, as on the editable install.
+It builds a whole wheel (the physics kernel too), once for the three tests: about 2 minutes, and
+the matrix about 2 more.
 """
 
 from __future__ import annotations
 
 import importlib.machinery
+import json
 import math
 import pickle
 import re
@@ -17,8 +20,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 RUNS = Path(__file__).with_name("tick_runs.py")
+ON_WHEEL = Path(__file__).with_name("on_wheel.py")
 
 
 def tick_modules() -> list[str]:
@@ -46,19 +52,27 @@ def run(tmp: Path, name: str, prefix: Path | None, modules: list[str]) -> dict:
     return pickle.loads(out.read_bytes())
 
 
-def test_the_wheels_compiled_tick_gives_the_same_hop(tmp_path):
+@pytest.fixture(scope="module")
+def wheel_site(tmp_path_factory) -> Path:
+    """The wheel built and installed into a directory of its own, once for this file's tests."""
     modules = tick_modules()
     assert "hil.run" in modules and "sim_backend.server" in modules and "drivers.bus" in modules
     for m in modules:
         assert (ROOT / (m.replace(".", "/") + ".py")).is_file(), f"CMakeLists.txt HIL_TICK_MODULES: no {m}"
-    wheels = tmp_path / "wheels"
+    tmp = tmp_path_factory.mktemp("wheel")
+    wheels = tmp / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)],
                    check=True, timeout=1200, stdin=subprocess.DEVNULL)
     (wheel,) = wheels.glob("hil-*.whl")
-    site = tmp_path / "site"
+    site = tmp / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(wheel)],
                    check=True, timeout=300)
+    return site
 
+
+def test_the_wheels_compiled_tick_gives_the_same_hop(tmp_path, wheel_site):
+    modules = tick_modules()
+    site = wheel_site
     pure = run(tmp_path, "pure", None, modules)
     compiled = run(tmp_path, "compiled", site, modules)
     ext = tuple(importlib.machinery.EXTENSION_SUFFIXES)
@@ -76,3 +90,28 @@ def test_the_wheels_compiled_tick_gives_the_same_hop(tmp_path):
         for part, a, b in zip(("summary", "telemetry", "truth"), p, c):
             assert same(a, b), f"run {i}: the compiled tick's {part} differs from the editable install's"
     assert pure["runs"][0][0]["hops_completed"] == 1 and pure["runs"][1][0]["hops_completed"] == 2
+
+
+def test_the_wheels_compiled_tick_stops_the_motors_on_every_fault(wheel_site):
+    """The fault matrix (hil faults --quick: every in-process case, detection and safe stop
+    measured on the bus by a third node) on the wheel's compiled modules: the bit-for-bit hop
+    above ends in the normal stop only, and MotorBus's stop is a cpdef there (drivers/bus.pxd)."""
+    done = subprocess.run([sys.executable, str(ON_WHEEL), str(wheel_site), ",".join(tick_modules()),
+                           "-m", "hil.cli", "faults", "--quick", "--json"],
+                          capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, cwd=ROOT)
+    assert done.returncode != 3, done.stderr            # not the wheel's modules: nothing was tested
+    rows = json.loads(done.stdout)
+    assert len(rows) >= 10, rows
+    bad = {r["key"]: r["problems"] for r in rows if not r["ok"]}
+    assert not bad and done.returncode == 0, f"on the wheel: {bad or done.stderr[-2000:]}"
+    assert {r["outcome"] for r in rows} == {"stopped", "rode through"}
+
+
+def test_the_drivers_tests_pass_on_the_wheels_compiled_modules(wheel_site):
+    """tests/drivers (the MotorBus cycle, its safe stop on every exit path, the codecs) run on
+    the wheel's compiled modules, as on the editable install."""
+    done = subprocess.run([sys.executable, str(ON_WHEEL), str(wheel_site), ",".join(tick_modules()),
+                           "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not vcan", "tests/drivers"],
+                          capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, cwd=ROOT)
+    assert done.returncode == 0, f"tests/drivers on the wheel:\n{done.stdout[-3000:]}{done.stderr[-2000:]}"
+    assert re.search(r"\b\d{3} passed", done.stdout), done.stdout[-500:]
