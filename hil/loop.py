@@ -6,7 +6,8 @@ an overrun the schedule is kept (the loop does not try to catch up by running cy
 back). Lockstep mode (tests, offline) has no wall clock at all: time is k * period.
 
 `realtime_setup()` asks for SCHED_FIFO and pins the process to one CPU where the OS allows it,
-and reports what it got; the garbage collector is kept out of the cycle (`gc_paused`).
+and reports what it got (`restore_scheduling` undoes it); the garbage collector is kept out of
+the cycle (`gc_paused`).
 """
 
 from __future__ import annotations
@@ -105,8 +106,29 @@ def percentiles(xs, ps=(50, 99)) -> dict:
     return {f"p{p}": float(np.percentile(a, p)) for p in ps} | {"max": float(a.max())}
 
 
+def scheduling_now() -> tuple | None:
+    """This thread's scheduling policy, priority and CPUs, for restore_scheduling (None where the
+    OS has no such calls)."""
+    if not (hasattr(os, "sched_getscheduler") and hasattr(os, "sched_getaffinity")):
+        return None
+    return os.sched_getscheduler(0), os.sched_getparam(0), os.sched_getaffinity(0)
+
+
+def restore_scheduling(saved: tuple | None) -> None:
+    """Back to what scheduling_now() saw: a process that goes on after its run (``hil demo``
+    plots) does not do so at SCHED_FIFO on one CPU."""
+    if saved is None:
+        return
+    policy, param, cpus = saved
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, policy, param)
+    with contextlib.suppress(OSError):
+        os.sched_setaffinity(0, cpus)
+
+
 def realtime_setup(cpu: int | None = None, priority: int = 80) -> dict:
-    """Best effort: SCHED_FIFO and CPU affinity. Returns what was granted (for the summary)."""
+    """Best effort: SCHED_FIFO and CPU affinity. Returns what was granted (for the summary);
+    scheduling_now() before it and restore_scheduling() after the run undo it."""
     got = {"sched_fifo": False, "cpu": None}
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         with contextlib.suppress(OSError):

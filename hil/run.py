@@ -58,7 +58,7 @@ from hil.config import G, Config
 from hil.control import LegCommand, LegData
 from hil.estimation import driver_law_torque, kalman_from_config, measured
 from hil.hop import HopController, HopFault, controller_from_config
-from hil.loop import Clock, gc_paused, percentiles, realtime_setup
+from hil.loop import Clock, gc_paused, percentiles, realtime_setup, restore_scheduling, scheduling_now
 from hil.model import load_model
 from hil.sequence import sequence_from_config
 from hil.telemetry import open_writer
@@ -226,6 +226,7 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     tel = telemetry if telemetry is not None else (
         open_writer(log_path, names, decimate=decimate) if log_path else None)   # CSV, or MCAP for .mcap
     clock = Clock(period, lockstep=lockstep)
+    saved = scheduling_now() if realtime else None     # put back after the safe stop
     rt = realtime_setup(cpu=cpu) if realtime else {}
     error: BaseException | None = None
     fault_cycle: int | None = None
@@ -324,12 +325,15 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
         if error is None:
             record_fault(e)
     finally:
-        if tel:
-            if error is not None and not recorded:
-                tel.event(t, fault_cycle, phase, f"fault: {fault_text(error)}")
-            elif error is None:
-                tel.event(t, clock.k, "done", "done")
-            tel.close()
+        try:
+            if tel:
+                if error is not None and not recorded:
+                    tel.event(t, fault_cycle, phase, f"fault: {fault_text(error)}")
+                elif error is None:
+                    tel.event(t, clock.k, "done", "done")
+                tel.close()
+        finally:
+            restore_scheduling(saved)
     summary = _summary(ctrl, clock, bus, error, rt, mode)
     summary["sequence"] = seq.summary()
     summary["peak_tau_hat_Nm"] = {name: float(v) for name, v in zip(names, peak_tau_hat)}

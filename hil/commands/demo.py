@@ -8,7 +8,12 @@ machine. `--realtime` paces both with the wall clock, the emulator as its own pr
 emulate`) on the `local` bus (drivers.localbus: UNIX sockets, nothing to set up), idle for
 `--idle` seconds first so the bring-up starts from wherever the leg has fallen. With `-i
 socketcan -c vcan0` (or any interface) the emulator is a process on that bus. Either way they
-share nothing but the bus.
+share nothing but the bus. In real time both are set up as a control computer is, where the OS
+grants it (hil.loop.process_pinning; `--no-pin` leaves them to float): the emulator on the
+first CPU, the controller on the last, each at SCHED_FIFO as root. With a busy loop per CPU
+beside it (bench/bench_demo_pinning.py, 2 CPUs, root): floating, 1081-2097 of the emulator's
+periods and 336-537 control cycles started late, the cycles' start p99 3.1-3.6 ms late;
+pinned, 0-6 and 0-1, p99 0.2 us.
 
 `--markdown` also lands the other two controllers of the paper's comparison (compliant,
 stiff-buffered, stiff), one hop each, in lockstep against the same emulated leg
@@ -41,6 +46,9 @@ def register(sub, common) -> None:
                         "or stiff (no buffer: the paper's baseline)")
     p.add_argument("--realtime", action="store_true",
                    help="pace controller and emulator with the wall clock instead of lockstep")
+    p.add_argument("--no-pin", action="store_true",
+                   help="--realtime: leave the emulator and the controller to float on every CPU at "
+                        "the normal priority (default: each on a CPU of its own, SCHED_FIFO as root)")
     p.add_argument("--idle", metavar="S", type=real(at_least=0.0, at_most=600.0), default=3.0,
                    help="--realtime: the emulated leg lies idle this long (motors off) before the "
                         "controller starts (default 3 s)")
@@ -59,8 +67,8 @@ def register(sub, common) -> None:
 
 
 def _spawn_emulator(interface: str, channels: list[str], cfg_path: str | None, truth: Path,
-                    lockstep: bool, plant_args: list[str] = ()) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "sim_backend", "-i", interface, "--truth-log", str(truth), "--json",
+                    lockstep: bool, plant_args: list[str] = (), prefix: list[str] = ()) -> subprocess.Popen:
+    cmd = [*prefix, sys.executable, "-m", "sim_backend", "-i", interface, "--truth-log", str(truth), "--json",
            *plant_args]
     for c in channels:
         cmd += ["-c", c]
@@ -116,6 +124,10 @@ def run(args) -> int:
     live = live_view.start(args)
     default_bus = args.interface in (None, "virtual") and not args.channel
     emu_proc = None
+    emu_prefix, cpu = [], None     # the emulator's taskset/chrt, the controller's CPU
+    if args.realtime and not args.no_pin:
+        from hil.loop import process_pinning
+        emu_prefix, cpu = process_pinning()
     t0 = time.monotonic()
     if default_bus and lockstep:
         from sim_backend.server import EmulatorThread
@@ -138,12 +150,13 @@ def run(args) -> int:
             opts = bus_options(args, cfg)
             interface, cmap = opts["interface"], opts["channel_map"]
         emu_proc = _spawn_emulator(interface, [f"{k}={v}" for k, v in cmap.items()] or list(args.channel or ()),
-                                   args.config, truth_path, lockstep, as_arguments(args))
+                                   args.config, truth_path, lockstep, as_arguments(args), emu_prefix)
     try:
         if not lockstep:
             time.sleep(args.idle)   # the leg lies as it falls: the bring-up starts from there
         result = run_hop(cfg, interface=interface, channel_map=cmap, mode=args.controller,
                          hops=args.hops, log_path=log_path, lockstep=lockstep, handle_signals=True,
+                         realtime=cpu is not None, cpu=cpu,
                          telemetry=open_writer(log_path, cfg.joint_names, live=live, rate_Hz=cfg.control.rate_Hz,
                                                links=leg_links(cfg)))
         if not lockstep:
@@ -168,7 +181,8 @@ def run(args) -> int:
         summary["tau_hat_error"] = torque_error(log, truth, names, offset_s=ev.clock_offset_s)
     if live is not None:
         summary["live"] = live.stats()
-    summary["bus"] = {"interface": interface, "channels": cmap, "emulator": "process" if emu_proc else "thread"}
+    summary["bus"] = {"interface": interface, "channels": cmap, "emulator": "process" if emu_proc else "thread",
+                      "emulator_prefix": emu_prefix}     # taskset / chrt, as process_pinning granted
     summary["plant"] = {"mirror": emulator_config(emu_cfg).plant is None, "randomize": args.randomize, "set": plant_values}
     if report is not None:
         summary["emulator"] = {"emulated_s": report.emulated_s, "wall_s": report.wall_s,

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import os
 
 import pytest
 
@@ -79,6 +80,7 @@ def test_demo_realtime_runs_the_emulator_as_its_own_process(tmp_path, capsys, re
     """`hil demo --realtime`: the emulator a process of its own on the local bus, idle first,
     the run from where the leg fell, the truth going on after the controller's last frame."""
     out = tmp_path / "rt"
+    before = os.sched_getscheduler(0), os.sched_getaffinity(0)
     rc = main(["demo", "--realtime", "--hops", "1", "--idle", "1", "--settle", "0.5", "--config",
                str(realtime_short_hold_leg), "-o", str(out), "--json"])
     summary = json.loads(capsys.readouterr().out)
@@ -87,3 +89,9 @@ def test_demo_realtime_runs_the_emulator_as_its_own_process(tmp_path, capsys, re
     assert len(ev["hops"]) == 1 and ev["hops"][0]["liftoff_speed"] == pytest.approx(2.0, abs=0.1)
     assert ev["max_fall_speed_m_s"] <= 0.5 and ev["truth_after_log_s"] > 0.3
     assert summary["bus"]["interface"] == "local"                # processes, not an in-process thread
+    # set up as a control computer, as far as this machine grants it (hil.loop.process_pinning)
+    from hil.loop import process_pinning
+    prefix, cpu = process_pinning()
+    assert summary["bus"]["emulator_prefix"] == prefix
+    assert summary["realtime"] == ({} if cpu is None else {"sched_fifo": os.geteuid() == 0, "cpu": cpu})
+    assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before    # put back after the run
