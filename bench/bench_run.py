@@ -46,6 +46,7 @@ def figures(run, cfg) -> dict:
         "replies_missing": sum(f["missing"] for f in frames), "replies_late": sum(f["late"] for f in frames),
         "replies_lost": (s.get("link") or {}).get("replies_lost"),
         "realtime": s.get("realtime"),
+        "emulator": (run.emulator or {}).get("stats"),   # its wire: bus load, reply latency (None: at once)
     }
 
 
@@ -69,6 +70,13 @@ def markdown(f: dict) -> str:
         ("replies", f"{f['replies_missing']} missed their cycle, {f['replies_late']} of them arrived late, "
                     f"{f['replies_lost']} lost"),
     ]
+    emu = f["emulator"] or {}
+    if emu.get("reply_latency_p50_s") is not None:
+        load = ", ".join(f"{x:.0%}" for x in emu.get("bus_load", {}).values())
+        rows.append(("the wire (the emulator's)", f"a reply {emu['reply_latency_p50_s'] * 1e6:.0f} us after its "
+                     f"command at p50 (max {emu['reply_latency_max_s'] * 1e6:.0f}), bus load {load}"))
+    else:
+        rows.append(("the wire (the emulator's)", "not modelled: replies at once (emulator.bus_timing = false)"))
     out = ["| figure | measured |", "| --- | --- |"]
     out += [f"| {a} | {b} |" for a, b in rows]
     return "\n".join(out)

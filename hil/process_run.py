@@ -7,7 +7,8 @@ killed). For the tests of both layers and for measuring the whole sequence.
 
 What runs, each its own process on the bus:
   hil emulate   real time (its physics follows the wall clock from its start), truth log; the
-                motors are off while it idles: the leg falls onto the rig as a real one lies
+                motors are off while it idles: the leg falls onto the rig as a real one lies;
+                replies leave as the config's wire delivers them (``wire=False``: at once)
   hil record    a passive third node: every frame with the kernel's timestamp (candump -L);
                 on SocketCAN can-utils' candump itself
   hil hop       the controller: bring-up, hops, lowering, safe stop; telemetry, JSON summary
@@ -82,6 +83,7 @@ class RealtimeRun:
     action: str | None = None
     t_action: float | None = None          # time.time() when the test acted
     t_exit: float | None = None            # time.time() when the controller had exited
+    emulator: dict | None = None           # the emulator's end report (hil emulate --json), if it printed one
 
     def stop_check(self) -> CaseResult:
         """The safe stop as the bus shows it (hil.faults): per motor, damping first after its
@@ -163,7 +165,7 @@ def pinning() -> tuple[list[str], list[str]]:
 def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir: str | Path,
                  hops: int = 3, idle_s: float = 3.0, settle_s: float = 1.0, action: str | None = None,
                  act_in: str = "push", hop_args: tuple[str, ...] = (), pinned: bool = True,
-                 timeout_s: float = 300.0, python: str = sys.executable) -> RealtimeRun:
+                 wire: bool = True, timeout_s: float = 300.0, python: str = sys.executable) -> RealtimeRun:
     from hil.config import load_config
 
     if action not in ACTIONS:
@@ -187,13 +189,11 @@ def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir:
             time.sleep(0.5)           # `hil record` prints nothing until the end: let it open its buses
             if rec.poll() is not None:
                 raise RuntimeError(f"hil record did not start: {rec.stderr.read().strip()[-500:]}")
-            # The wire model off here (the drive delay and arbitration: sim_backend.wire): with it,
-            # about 1 in 12 real-time runs at 1 kHz stopped on "no reply for 10 cycles": the
-            # emulator process without CPU for that long (its own loop 13.8 ms late, `hil demo`
-            # prints it), and replies that wait for the wire are the more exposed. hil demo
-            # --realtime, hil bench and the emulator's own wire tests keep it on.
+            # The wire as the config models it (the drive delay and arbitration: sim_backend.wire;
+            # the one-CPU guest's config answers at once: GUEST_OVERRIDES). wire=False answers at
+            # once anywhere.
             emu = subprocess.Popen(prefix + emu_pin + [python, "-m", "sim_backend", "-i", interface, *cargs, *cfg_args,
-                                             "--plant", "emulator.bus_timing=false",
+                                             *([] if wire else ["--plant", "emulator.bus_timing=false"]),
                                              "--truth-log", str(truth), "--json"],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
@@ -230,4 +230,13 @@ def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir:
                         p.kill()
                         p.wait()
     result.frames = _frames(capture, list(chans))
+    result.emulator = end_report(emu.stdout.read())
     return result
+
+
+def end_report(out: str) -> dict | None:
+    """The run report an emulator process printed as it ended (``hil emulate --json``)."""
+    for line in reversed(out.splitlines()):
+        if line.startswith('{"event": "end"'):
+            return json.loads(line)
+    return None

@@ -88,14 +88,14 @@ def _spawn_emulator(interface: str, channels: list[str], cfg_path: str | None, t
 
 def _process_report(proc: subprocess.Popen):
     """The run report an emulator process printed as it ended (``hil emulate --json``), or None."""
+    from hil.process_run import end_report
     from sim_backend.server import RunReport
 
-    for line in reversed(proc.stdout.read().splitlines()):
-        if line.startswith('{"event": "end"'):
-            end = json.loads(line)
-            end.pop("event")
-            return RunReport(**end)
-    return None
+    end = end_report(proc.stdout.read())
+    if end is None:
+        return None
+    end.pop("event")
+    return RunReport(**end)
 
 
 def run(args) -> int:

@@ -52,6 +52,9 @@ def test_idle_leg_bring_up_three_hops_lowered_and_disabled(tmp_path, realtime_le
         assert max(stage.peak_tau_Nm.values()) < min(j.tau_max_Nm for j in CFG.joints)
     stop = run.stop_check()
     assert stop.problems == [] and stop.damped_after <= 2
+    # the replies left as the wire delivers them: the drive's delay, then arbitration and wire time
+    wire = run.emulator["stats"]
+    assert wire["reply_latency_p50_s"] >= emulator_config(CFG).reply_delay_s + 100e-6, wire
 
 
 @needs_netns
