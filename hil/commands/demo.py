@@ -213,6 +213,10 @@ def run(args) -> int:
             print(f"emulator          {report.overruns} periods started late, longest lag "
                   f"{report.max_lag_s * 1e3:.1f} ms; replies sent after their wire time by at most "
                   f"{(report.stats.get('send_late_max_s') or 0.0) * 1e3:.1f} ms")
+            rt = result.summary.get("realtime") or {}
+            print(f"scheduling        emulator {' '.join(emu_prefix) or 'floating'}; controller "
+                  + (f"CPU {rt['cpu']}, {'SCHED_FIFO' if rt.get('sched_fifo') else 'normal priority'}"
+                     if rt else "floating"))
         if ev is not None:
             print_truth(ev, summary["tau_hat_error"], names)
         print(f"files in {out}/: {log_path.name}, {truth_path.name}, summary.json"
