@@ -91,8 +91,7 @@ class _Structure:
     A: np.ndarray            # all constraint rows (with the redundant ones), equilibrated
     row_scale: np.ndarray    # the factor each row (and its right-hand side) was scaled by
     keep: np.ndarray         # indices of an independent subset of rows
-    solution: np.ndarray     # (n_var, rows of A): the coefficients are solution @ b (b scaled as A)
-    n_var: int
+    solution: np.ndarray     # (coefficients, rows of A): the coefficients are solution @ b (b scaled as A)
 
 
 def _build_structure(n: int, durations: tuple[float, ...], masks: tuple) -> _Structure:
@@ -155,7 +154,7 @@ def _build_structure(n: int, durations: tuple[float, ...], masks: tuple) -> _Str
     solution = np.zeros((nv, len(A)))
     solution[:, keep] = sla.lu_solve(sla.lu_factor(K), E)[:nv]
     return _Structure(n=n, durations=durations, masks=masks, A=A, row_scale=row_scale, keep=keep,
-                      solution=solution, n_var=nv)
+                      solution=solution)
 
 
 @lru_cache(maxsize=256)

@@ -1,6 +1,6 @@
 """Run a module as ``python -m`` would, from an installed wheel instead of the editable install:
-test_compiled_tick.py runs ``hil faults`` so, to see the compiled tick stop the motors on every
-fault path.
+test_compiled_tick.py runs ``hil faults`` and tests/drivers so, to see the compiled tick stop the
+motors on every fault path. ``use_wheel`` is the import switch (tick_runs.py's too).
 
     python on_wheel.py PREFIX MODULES -m MODULE [ARGS...]
 
@@ -18,12 +18,18 @@ import runpy
 import sys
 
 
+def use_wheel(prefix: str) -> None:
+    """Imports from the wheel installed in ``prefix``, not from the editable install (its import
+    hook taken off sys.meta_path)."""
+    sys.meta_path[:] = [f for f in sys.meta_path if "_editable" not in type(f).__module__]
+    sys.path.insert(0, prefix)
+
+
 def main(argv: list[str]) -> None:
     prefix, modules, dash_m, module, *args = argv
     if dash_m != "-m":
         raise SystemExit(f"usage: on_wheel.py PREFIX MODULES -m MODULE [ARGS...], not {dash_m!r}")
-    sys.meta_path[:] = [f for f in sys.meta_path if "_editable" not in type(f).__module__]
-    sys.path.insert(0, prefix)
+    use_wheel(prefix)
     ext = tuple(importlib.machinery.EXTENSION_SUFFIXES)
     for m in modules.split(","):
         f = importlib.import_module(m).__file__ or ""

@@ -52,6 +52,13 @@ def run(tmp: Path, name: str, prefix: Path | None, modules: list[str]) -> dict:
     return pickle.loads(out.read_bytes())
 
 
+def on_wheel(site: Path, *args: str) -> subprocess.CompletedProcess:
+    """``python -m ARGS`` on the wheel's modules (on_wheel.py: exit status 3 if a tick module is
+    not the wheel's compiled one), from the repository's root."""
+    return subprocess.run([sys.executable, str(ON_WHEEL), str(site), ",".join(tick_modules()), "-m", *args],
+                          capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, cwd=ROOT)
+
+
 @pytest.fixture(scope="module")
 def wheel_site(tmp_path_factory) -> Path:
     """The wheel built and installed into a directory of its own, once for this file's tests."""
@@ -72,14 +79,13 @@ def wheel_site(tmp_path_factory) -> Path:
 
 def test_the_wheels_compiled_tick_gives_the_same_hop(tmp_path, wheel_site):
     modules = tick_modules()
-    site = wheel_site
     pure = run(tmp_path, "pure", None, modules)
-    compiled = run(tmp_path, "compiled", site, modules)
+    compiled = run(tmp_path, "compiled", wheel_site, modules)
     ext = tuple(importlib.machinery.EXTENSION_SUFFIXES)
     for m in modules:
         assert pure["files"][m].endswith(".py"), f"the editable install runs {m} from {pure['files'][m]}"
         assert compiled["files"][m].endswith(ext), f"the wheel's {m} is not compiled: {compiled['files'][m]}"
-        assert compiled["files"][m].startswith(str(site))
+        assert compiled["files"][m].startswith(str(wheel_site))
     from test_tick_pxd import declared, pxd_files       # the .pxd files' classes: extension types there only
     for pxd in pxd_files():
         mod = ".".join(pxd.relative_to(ROOT).with_suffix("").parts)
@@ -96,9 +102,7 @@ def test_the_wheels_compiled_tick_stops_the_motors_on_every_fault(wheel_site):
     """The fault matrix (hil faults --quick: every in-process case, detection and safe stop
     measured on the bus by a third node) on the wheel's compiled modules: the bit-for-bit hop
     above ends in the normal stop only, and MotorBus's stop is a cpdef there (drivers/bus.pxd)."""
-    done = subprocess.run([sys.executable, str(ON_WHEEL), str(wheel_site), ",".join(tick_modules()),
-                           "-m", "hil.cli", "faults", "--quick", "--json"],
-                          capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, cwd=ROOT)
+    done = on_wheel(wheel_site, "hil.cli", "faults", "--quick", "--json")
     assert done.returncode != 3, done.stderr            # not the wheel's modules: nothing was tested
     rows = json.loads(done.stdout)
     assert len(rows) >= 10, rows
@@ -110,8 +114,6 @@ def test_the_wheels_compiled_tick_stops_the_motors_on_every_fault(wheel_site):
 def test_the_drivers_tests_pass_on_the_wheels_compiled_modules(wheel_site):
     """tests/drivers (the MotorBus cycle, its safe stop on every exit path, the codecs) run on
     the wheel's compiled modules, as on the editable install."""
-    done = subprocess.run([sys.executable, str(ON_WHEEL), str(wheel_site), ",".join(tick_modules()),
-                           "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not vcan", "tests/drivers"],
-                          capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, cwd=ROOT)
+    done = on_wheel(wheel_site, "pytest", "-q", "-p", "no:cacheprovider", "-m", "not vcan", "tests/drivers")
     assert done.returncode == 0, f"tests/drivers on the wheel:\n{done.stdout[-3000:]}{done.stderr[-2000:]}"
     assert re.search(r"\b\d{3} passed", done.stdout), done.stdout[-500:]

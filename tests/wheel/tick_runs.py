@@ -6,7 +6,7 @@ to argv[1].
     python tick_runs.py OUT PREFIX MODULES
 
 PREFIX: a directory holding an installed wheel (pip install --target), imported instead of the
-editable install (its import hook taken off sys.meta_path); "" for the editable install.
+editable install (on_wheel.use_wheel); "" for the editable install.
 MODULES: the tick's modules (comma-separated), whose files are reported.
 """
 
@@ -29,8 +29,9 @@ def _without_timing(d):
 
 def main(out: str, prefix: str | None, modules: list[str]) -> None:
     if prefix:
-        sys.meta_path[:] = [f for f in sys.meta_path if "_editable" not in type(f).__module__]
-        sys.path.insert(0, prefix)
+        from on_wheel import use_wheel    # beside this script: its directory is on sys.path
+
+        use_wheel(prefix)
     from hil.config import load_config
     from hil.sweep.run import run_config, simulate
     from sim_backend.inprocess import InProcess
