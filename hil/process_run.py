@@ -51,12 +51,12 @@ ACTIONS = (None, "sigterm", "sigint", "kill-emulator")
 GUEST_RATE_HZ = 250.0
 # The lowering's own damping (config/leg.toml [lowering]) likewise: 300 N*s/m let the folded leg
 # swing past the knee's soft limit (2.62 of 2.6 rad) at 250 Hz on the leg as built.
-# And the guest answers at once (emulator.bus_timing = false): its replies waiting out a modelled
-# 100-400 us of drive delay and wire behind the one CPU's other processes went unanswered past the
-# enable's 2 ms window (CI: "no reply to the first command after enable", 2 of 3 runs). The
-# wire's timing is the host layer's (tests/hop/test_hop_realtime.py, 1 kHz).
+# The wire's timing (the drive's reply delay, arbitration, wire time: emulator.bus_timing) is the
+# config's, as on the host. It was off here while the enable had one window: a reply waiting out
+# its 100-400 us behind the one CPU's other processes missed the enable's 2 ms (CI: "no reply to
+# the first command after enable", 2 of 3 runs). The enable retries now (safety.enable_retries).
 GUEST_OVERRIDES = {"impedance": {"K_d_N_s_per_m": [100.0, 250.0]}, "hop": {"v1_m_s": 1.6},
-                   "lowering": {"K_d_N_s_per_m": [100.0, 150.0]}, "emulator": {"bus_timing": False}}
+                   "lowering": {"K_d_N_s_per_m": [100.0, 150.0]}}
 
 
 def guest_config(out_dir: Path) -> Path:
@@ -189,9 +189,8 @@ def run_realtime(transport: str, *, cfg_path: str | Path | None = None, workdir:
             time.sleep(0.5)           # `hil record` prints nothing until the end: let it open its buses
             if rec.poll() is not None:
                 raise RuntimeError(f"hil record did not start: {rec.stderr.read().strip()[-500:]}")
-            # The wire as the config models it (the drive delay and arbitration: sim_backend.wire;
-            # the one-CPU guest's config answers at once: GUEST_OVERRIDES). wire=False answers at
-            # once anywhere.
+            # The wire as the config models it (the drive delay and arbitration: sim_backend.wire).
+            # wire=False answers at once.
             emu = subprocess.Popen(prefix + emu_pin + [python, "-m", "sim_backend", "-i", interface, *cargs, *cfg_args,
                                              *([] if wire else ["--plant", "emulator.bus_timing=false"]),
                                              "--truth-log", str(truth), "--json"],

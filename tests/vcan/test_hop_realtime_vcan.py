@@ -38,6 +38,10 @@ def test_idle_leg_bring_up_three_hops_lowered_on_vcan(vcan_channel, cfg_path, tm
     assert ev.rest_z_m == pytest.approx(emulator_config(cfg).rig_floor_m, abs=0.01)
     stop = run.stop_check()
     assert stop.problems == [] and stop.damped_after <= 2
+    # the replies left as the wire delivers them, as on the host: the drive's delay, then
+    # arbitration and wire time
+    wire = run.emulator["stats"]
+    assert wire["reply_latency_p50_s"] >= emulator_config(cfg).reply_delay_s + 100e-6, wire
 
 
 def test_sigterm_mid_hop_on_vcan(vcan_channel, cfg_path, tmp_path):
