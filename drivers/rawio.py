@@ -15,6 +15,7 @@ is_extended_id, is_remote_frame`` (a ``RawFrame``, or a ``can.Message``).
 from __future__ import annotations
 
 import errno
+import os
 import select
 import socket
 import struct
@@ -135,6 +136,38 @@ class LocalIO(FrameIO):
     def recv(self, timeout: float):
         r = self.bus.recv_raw(timeout)
         return None if r is None else _from_can_id(r[0], r[1])
+
+
+# Python's socket module has no SO_RCVBUFFORCE: Linux's value (asm-generic/socket.h, the value on
+# x86 and ARM). Without it a receiver falls back to SO_RCVBUF, which the kernel caps at twice
+# net.core.rmem_max (416 KiB by default): a fresh-clone CI run's tap stalled 185 ms in the guest
+# and lost 93 cycles of frames, and the signal case's onset came out 93 cycles early.
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
+LISTENER_RCVBUF_BYTES = 8 << 20     # about 60 s of a 1 kHz two-motor bus
+
+
+def big_receive_buffer(bus: can.BusABC, nbytes: int = LISTENER_RCVBUF_BYTES) -> int | None:
+    """A receive buffer of ``nbytes`` on the kernel socket under ``bus`` (SocketCAN, udp_multicast,
+    ``local``: any bus whose ``fileno()`` is a socket), for a listener that must not lose frames
+    when it falls behind for a while (a recorder, a tap): past net.core.rmem_max as root
+    (SO_RCVBUFFORCE), else as far as the kernel allows. The bytes granted (Linux reports twice
+    the size asked), or None: no socket under the bus."""
+    try:
+        fd = bus.fileno()
+    except (AttributeError, NotImplementedError, OSError):
+        return None
+    if not isinstance(fd, int) or fd < 0:
+        return None
+    try:
+        sock = socket.socket(fileno=os.dup(fd))     # the same socket: its options are the bus's
+    except OSError:                                 # not a socket
+        return None
+    with sock:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE if os.geteuid() == 0 else socket.SO_RCVBUF, nbytes)
+        except OSError:     # not root after all, or refused: as far as it allows
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
+        return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 def frame_io(bus: can.BusABC) -> FrameIO:

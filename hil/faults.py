@@ -70,6 +70,7 @@ from typing import Any, Callable, Sequence
 import can
 
 from drivers.motor import JointMap, MotorSpec
+from drivers.rawio import big_receive_buffer
 from drivers.protocols import mit
 
 # The lockstep run from the emulator's start pose (hil demo prints it): the bring-up (move
@@ -210,7 +211,9 @@ class BusTap:
         for ch in self.channels:
             self._buses[ch] = bus = can.Bus(interface=self.interface, channel=ch,
                                             receive_own_messages=False, **self.bus_kwargs)
-            self.receive_buffer_bytes[ch] = _big_receive_buffer(bus)
+            # a tap that falls behind for a while (a loaded one-CPU guest) must not lose frames, or the
+            # rounds it cuts them into are wrong
+            self.receive_buffer_bytes[ch] = big_receive_buffer(bus)
         for ch, bus in self._buses.items():
             th = threading.Thread(target=self._run, args=(ch, bus), daemon=True, name=f"tap-{ch}")
             th.start()
@@ -303,33 +306,6 @@ class BusTap:
     def __exit__(self, *exc) -> None:
         if not self._stop.is_set():
             self.stop()
-
-
-TAP_RCVBUF_BYTES = 8 << 20   # about 60 s of a 1 kHz two-motor bus: a tap that falls behind
-                             # for a while (a loaded one-CPU guest) must not lose frames, or
-                             # the rounds it cuts them into are wrong
-
-
-# Python's socket module has no SO_RCVBUFFORCE: Linux's value (asm-generic/socket.h, the value on
-# x86 and ARM). Without it the tap fell back to SO_RCVBUF, which the kernel caps at twice
-# net.core.rmem_max (416 KiB by default): a fresh-clone CI run's tap stalled 185 ms in the guest
-# and lost 93 cycles of frames, and the signal case's onset came out 93 cycles early.
-SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
-
-
-def _big_receive_buffer(bus: can.BusABC) -> int | None:
-    """A kernel socket under the bus (SocketCAN): a receive buffer the tap cannot overrun
-    (SO_RCVBUFFORCE as root, past net.core.rmem_max). The bytes granted (the kernel reports
-    twice the size asked), or None: no socket."""
-    sock = getattr(bus, "socket", None)
-    if sock is None:
-        return None
-    try:                  # past rmem_max as root only; else (or refused) as far as it allows
-        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE if os.geteuid() == 0 else socket.SO_RCVBUF,
-                        TAP_RCVBUF_BYTES)
-    except OSError:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, TAP_RCVBUF_BYTES)
-    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 # --- reading the bus ------------------------------------------------------------------------
@@ -602,14 +578,7 @@ def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summar
         result.replies_lost = missing - late
         result.extra["missing"], result.extra["late"] = missing, late
         result.extra["peak_window_loss"] = link.get("peak_window_loss_fraction")
-        # The tap hears every frame on the bus, so it has at least every reply the controller
-        # got; fewer: it lost frames (its receive buffer overran), and the rounds it cuts, and
-        # every onset and count taken from them, are short by as many.
-        seen = trace.replies_seen()
-        for joint, f in frames_s.items():
-            if f.get("replies", 0) > seen.get(joint, 0):
-                P.append(f"the tap saw {seen.get(joint, 0)} replies from {joint}, the controller received "
-                         f"{f['replies']}: the tap lost frames, so its cycle counts are short")
+        P.extend(tap_losses(trace, summary))
     ride = c.expect == "ride" or (c.expect == "any" and fault_text is None)
     if ride:
         result.outcome = "rode through" if fault_text is None else "stopped"
@@ -682,6 +651,17 @@ def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summar
         _safe_stop(trace, fault_cycle, result)
     _check_stop_report(result, summary)
     return result
+
+
+def tap_losses(trace: BusTrace, summary: dict) -> list[str]:
+    """The tap hears every frame on the bus, so it has at least every reply the controller got
+    (the run summary's ``frames``); fewer: it lost frames (its receive buffer overran), and the
+    rounds it cuts, and every onset and count taken from them, are short by as many. One line
+    per joint whose replies the tap lacks."""
+    seen = trace.replies_seen()
+    return [f"the tap saw {seen.get(joint, 0)} replies from {joint}, the controller received "
+            f"{f['replies']}: the tap lost frames, so its cycle counts are short"
+            for joint, f in (summary.get("frames") or {}).items() if f.get("replies", 0) > seen.get(joint, 0)]
 
 
 def _safe_stop(trace: BusTrace, fault_cycle: int | None, result: CaseResult) -> CaseResult:
@@ -912,7 +892,7 @@ def run_vcan_case(c: Case, channel: str, cfg_path: str | Path | None = None,
             # controller waiting for its replies, the tap reads what was sent to its end. The
             # onset is then the last cycle the tap counted, not a clock reading compared with the
             # frames' timestamps, which need the tap's thread to keep up (the early CI runs'
-            # 13-113 cycles were a tap that had lost frames, see SO_RCVBUFFORCE above).
+            # 13-113 cycles were a tap that had lost frames: drivers.rawio.big_receive_buffer).
             emu.send_signal(signal.SIGSTOP)
             try:
                 signalled_at, caught_up = tap.caught_up()

@@ -34,7 +34,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil.faults import BusTrace, CaseResult, Seen, _safe_stop
+from hil.faults import BusTrace, CaseResult, Seen, _safe_stop, tap_losses
 
 ACTIONS = (None, "sigterm", "sigint", "kill-emulator")
 
@@ -88,12 +88,16 @@ class RealtimeRun:
     def stop_check(self) -> CaseResult:
         """The safe stop as the bus shows it (hil.faults): per motor, damping first after its
         last command, nothing but damping until the disable, the disable last; `damped_after`:
-        rounds from the last command round to the one by which every motor had damping."""
+        rounds from the last command round to the one by which every motor had damping. A
+        recording that lacks replies the controller received is a problem too (the rounds it
+        cuts are short: hil.faults.tap_losses)."""
         res = CaseResult("realtime", self.action or "end", self.transport, "stop")
         trace = BusTrace(self.frames, self.specs)
         if trace.first_command is None:
             res.problems.append("no command frame on the bus")
             return res
+        if self.summary is not None:
+            res.problems.extend(tap_losses(trace, self.summary))
         return _safe_stop(trace, None, res)
 
 

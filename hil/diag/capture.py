@@ -70,6 +70,7 @@ def _fd(specs) -> bool:
 def record(st, channels, path: str, duration_s: float | None, on_start=None) -> dict:
     import can
 
+    from drivers.rawio import big_receive_buffer
     from hil.diag.scan import _open_raw
 
     counts: dict[int, int] = {}
@@ -97,6 +98,9 @@ def record(st, channels, path: str, duration_s: float | None, on_start=None) -> 
         fd = _fd(st.specs)
         for ch in channels:
             buses.append(_open_raw(st.interface, ch, st.bitrate, fd=fd))
+            # a recorder that falls behind for a while (a loaded computer) must not lose frames:
+            # the kernel holds them meanwhile
+            big_receive_buffer(buses[-1])
         notifier = can.Notifier(buses, [writer, Count()], timeout=0.05)
         if on_start is not None:
             on_start()

@@ -12,8 +12,9 @@ import subprocess
 
 import pytest
 
+from drivers.rawio import LISTENER_RCVBUF_BYTES
 from hil.config import load_config
-from hil.faults import TAP_RCVBUF_BYTES, case, run_vcan_case
+from hil.faults import case, run_vcan_case
 
 WATCHDOG = 10
 JOINTS = ["hip_pitch", "knee"]
@@ -25,9 +26,9 @@ def run(key, vcan_channel, tmp_path, python, cfg_path):
     r = run_vcan_case(case(key), vcan_channel, cfg_path=cfg_path, workdir=tmp_path, python=python)
     assert r.ok, (r.problems, r.extra)
     assert r.rows_lost == 0
-    # the tap's socket as asked (hil.faults.TAP_RCVBUF_BYTES; the kernel reports twice the size):
+    # the tap's socket as asked (drivers.rawio.LISTENER_RCVBUF_BYTES; the kernel reports twice the size):
     # 416 KiB, net.core.rmem_max's cap, lost frames in a CI run
-    assert r.extra["tap_receive_buffer_bytes"] >= TAP_RCVBUF_BYTES, r.extra["tap_receive_buffer_bytes"]
+    assert r.extra["tap_receive_buffer_bytes"] >= LISTENER_RCVBUF_BYTES, r.extra["tap_receive_buffer_bytes"]
     r.extra["hold_s"] = load_config(cfg_path).control.safe_stop_damp_s
     return r
 
@@ -50,7 +51,7 @@ def test_signal_to_the_controller_process(vcan_channel, tmp_path, python, short_
     assert r.extra["exit_status"] == code
     # caught in the cycle it arrived in, or the next. Fresh-clone CI runs once gave 13-113 here:
     # the tap's socket had 416 KiB of receive buffer, not 8 MiB (Python has no SO_RCVBUFFORCE:
-    # hil.faults now sets Linux's), its thread stalled 185 ms in the guest and the kernel dropped
+    # drivers.rawio now sets Linux's), its thread stalled 185 ms in the guest and the kernel dropped
     # 93 cycles of frames, so the onset it counted was early. A tap that loses frames is now a
     # problem of the row (r.ok above: fewer replies seen than the controller got).
     assert 1 <= r.detected_after <= 2, r.detected_after
