@@ -147,11 +147,13 @@ LISTENER_RCVBUF_BYTES = 8 << 20     # about 60 s of a 1 kHz two-motor bus
 
 
 def big_receive_buffer(bus: can.BusABC, nbytes: int = LISTENER_RCVBUF_BYTES) -> int | None:
-    """A receive buffer of ``nbytes`` on the kernel socket under ``bus`` (SocketCAN, udp_multicast,
-    ``local``: any bus whose ``fileno()`` is a socket), for a listener that must not lose frames
-    when it falls behind for a while (a recorder, a tap): past net.core.rmem_max as root
-    (SO_RCVBUFFORCE), else as far as the kernel allows. The bytes granted (Linux reports twice
-    the size asked), or None: no socket under the bus."""
+    """A receive buffer of ``nbytes`` on the kernel socket under ``bus`` (any bus whose
+    ``fileno()`` is a socket: SocketCAN, udp_multicast, ``local``), for a listener that must not
+    lose frames when it falls behind for a while (a recorder, a tap): past net.core.rmem_max as
+    root (SO_RCVBUFFORCE), else as far as the kernel allows. The bytes granted (Linux reports
+    twice the size asked), or None: no socket under the bus. A ``local`` bus's UNIX datagram
+    queue is also capped at net.unix.max_dgram_qlen datagrams (10 by default), which this does
+    not raise."""
     try:
         fd = bus.fileno()
     except (AttributeError, NotImplementedError, OSError):
