@@ -70,8 +70,8 @@ from typing import Any, Callable, Sequence
 import can
 
 from drivers.motor import JointMap, MotorSpec
-from drivers.rawio import big_receive_buffer
 from drivers.protocols import mit
+from drivers.rawio import big_receive_buffer
 
 # The lockstep run from the emulator's start pose (hil demo prints it): the bring-up (move
 # min_move_s 1 s, reach 0.19 s, load 1.5 s, lift 1.13 s, stand up 1 s) reaches the first descent

@@ -137,8 +137,11 @@ def _recorder(interface: str, chans, cargs, cfg_args, capture: Path, python: str
     write candump -L lines with the kernel's timestamps."""
     import shutil
 
+    from drivers.rawio import LISTENER_RCVBUF_BYTES
+
     if interface == "socketcan" and len(chans) == 1 and shutil.which("candump"):
-        rcvbuf = ["-r", str(8 << 20)] if os.geteuid() == 0 else []   # root: a buffer it cannot overrun
+        # root: the buffer `hil record` asks for (drivers.rawio.big_receive_buffer), by SO_RCVBUFFORCE
+        rcvbuf = ["-r", str(LISTENER_RCVBUF_BYTES)] if os.geteuid() == 0 else []
         return ["sh", "-c", f'exec candump {" ".join(rcvbuf)} -L {chans[0]} > "{capture}"']
     return [python, "-m", "hil.cli", "record", "-i", interface, *cargs, *cfg_args, "--json", str(capture)]
 

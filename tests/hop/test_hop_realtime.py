@@ -57,9 +57,8 @@ def test_idle_leg_bring_up_three_hops_lowered_and_disabled(tmp_path, realtime_le
     assert wire["reply_latency_p50_s"] >= emulator_config(CFG).reply_delay_s + 100e-6, wire
     # a recording that lost frames is named, not judged as if whole: the knee's first 50 replies out
     knee = next(s for s in run.specs if s.joint == "knee")
-    first = {i for i, f in enumerate(run.frames) if f.arbitration_id == knee.master_id
-             and f.data[0] == knee.motor_id}
-    first = set(sorted(first)[:50])
+    first = set([i for i, f in enumerate(run.frames) if f.arbitration_id == knee.master_id
+                 and f.data[0] == knee.motor_id][:50])
     run.frames = [f for i, f in enumerate(run.frames) if i not in first]
     assert any("replies from knee" in p and "the tap lost frames" in p for p in run.stop_check().problems)
 
