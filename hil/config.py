@@ -223,6 +223,7 @@ class Hop(_Table):
     landing_s: Duration = "auto"
     stand_s: NonNegFloat = 0.5
     hops: Annotated[int, Field(ge=1)] = 1
+    touchdown_foot_speed_m_s: NonNegFloat = 0.0   # hil.hop: touchdown from the foot's speed too (0: off)
 
     @model_validator(mode="after")
     def _heights(self) -> "Hop":

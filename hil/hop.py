@@ -17,7 +17,11 @@ Phases and their switches:
   push     ... after the plan's end the leg is held at h2 until F_hat_z falls below the
            lift-off threshold: lift-off is detected from the estimated force.
   flight   leg held at the take-off length h2, no gravity feed-forward; touchdown is detected
-           from the estimated force (F_hat_z above a threshold) or leg compression.
+           from the estimated force (F_hat_z above a threshold) or leg compression, and with
+           hop.touchdown_foot_speed_m_s > 0 from the foot stopping: V_a,z (up, towards the hip)
+           above it while the ballistic body falls with the foot within
+           TOUCHDOWN_ARM_CLEARANCE_M of the ground (the leg's swing after lift-off, 0.44 m/s
+           over 40 ensemble plants, is in the air: never counted).
   landing  P4 -> P5 re-planned from the measured touchdown state (eq. 6-7), then stand.
 
 Controllers (`mode`), for the paper's comparison of landings:
@@ -51,6 +55,7 @@ from hil.planning import Knot, Trajectory, min_jerk, rest_to_rest_s
 LIFTOFF_FORCE_FRACTION = 0.15     # F_hat_z below this share of m g: the foot has left the ground
 TOUCHDOWN_FORCE_FRACTION = 0.25   # F_hat_z above this share of m g in flight: touchdown
 TOUCHDOWN_COMPRESSION_M = 0.008   # or the leg shorter than h2 by this much
+TOUCHDOWN_ARM_CLEARANCE_M = 0.05  # hop.touchdown_foot_speed_m_s counts once the foot is this near the ground
 MIN_FLIGHT_S = 0.05               # ignore contact signals right after lift-off
 LIFTOFF_TIMEOUT_S = 0.15          # a push that never leaves the ground is a fault
 FIRST_STAND_MIN_S = 1.0           # the first move to h0 takes at least this long
@@ -103,6 +108,7 @@ class HopController:
     m: float = 0.0                    # mass in eq. 11; 0 = the model's total mass
     k_foot: float = 0.0               # foot pad + ground stiffness the controller assumes, N/m
     stand_up_speed_m_s: float = 0.0   # peak body speed of the first stand's move to h0 (0: unbounded)
+    touchdown_foot_speed_m_s: float = 0.0   # touchdown also from the foot's speed (the module doc; 0: off)
     qdot_max: np.ndarray | None = None   # the joints' speed limits (joint map); None: unbounded
     tau_max: np.ndarray | None = None    # the joints' torque limits (joint map); None: unbounded
     torque_saturated: int = 0            # ticks whose feed-forward was cut to tau_max
@@ -217,9 +223,15 @@ class HopController:
                     return self._hold(p.h2, stance=False), (p.h2 + p.v1 * tau - 0.5 * G * tau * tau, p.v1 - G * tau, -G)
         if self.phase == "flight":
             t_lo = self._lo[0]
-            compressed = -data.P_a[1] < p.h2 - TOUCHDOWN_COMPRESSION_M
+            length = -data.P_a[1]
+            compressed = length < p.h2 - TOUCHDOWN_COMPRESSION_M
             pushed = F_hat[1] > TOUCHDOWN_FORCE_FRACTION * self.mg
-            if t - t_lo > MIN_FLIGHT_S and (compressed or pushed):
+            # the foot stops at contact while the hip goes on down: the joints' speeds see it
+            # a few ms before their deflection builds F_hat
+            v_td = self.touchdown_foot_speed_m_s
+            stopped = (v_td > 0.0 and data.V_a[1] > v_td and zdot_hat < 0.0
+                       and z_hat - length < TOUCHDOWN_ARM_CLEARANCE_M)
+            if t - t_lo > MIN_FLIGHT_S and (compressed or pushed or stopped):
                 self._touchdown(t, data, z_hat, zdot_hat)
             else:
                 z_b, v_b = self._estimate_body(t, data)
@@ -364,5 +376,6 @@ def controller_from_config(cfg, model: LegModel, mode: str = "compliant", hops: 
                          buffered_k_dq=buffered_damping_from_config(cfg, model).k_dq if mode == "stiff-buffered" else None,
                          mode=mode, hops=hops or cfg.hop.hops, k_foot=cfg.robot.foot_stiffness_N_per_m,
                          stand_up_speed_m_s=cfg.bringup.stand_speed_max_m_s,
+                         touchdown_foot_speed_m_s=cfg.hop.touchdown_foot_speed_m_s,
                          qdot_max=np.array([j.qdot_max_rad_s for j in cfg.joints], dtype=float),
                          tau_max=np.array([j.tau_max_Nm for j in cfg.joints], dtype=float))

@@ -120,7 +120,7 @@ def test_randomize_takes_the_configs_ranges_and_the_spec_has_the_last_word(tmp_p
 
 def test_the_repos_specs_load(tmp_path):
     sizes = {p.stem: len(load_spec(p, InProcess).tasks()) for p in sorted(SPECS.glob("*.toml"))}
-    assert sizes == {"ensemble": 200, "gains": 9, "wide_mass": 12}
+    assert sizes == {"ensemble": 200, "gains": 9, "touchdown": 80, "wide_mass": 12}
 
 
 def test_values_invalid_only_together_are_a_config_row_not_a_crash(tmp_path):
