@@ -44,6 +44,7 @@ class Evaluation:
     hops: list = field(default_factory=list)
     peak_tau: dict = field(default_factory=dict)        # over the take-offs (stance before lift-off)
     peak_tau_all: dict = field(default_factory=dict)    # over the whole run
+    peak_qdot_all: dict = field(default_factory=dict)   # |qdot|, over the whole run
     final_z: float = float("nan")
 
     def as_dict(self) -> dict:
@@ -72,6 +73,8 @@ def evaluate_truth(truth: dict | str, joints=("hip", "knee"), ignore_s: float = 
     taus = {j: _col(tr, f"tau_peak_{j}_Nm" if f"tau_peak_{j}_Nm" in tr else f"tau_{j}_Nm")
             for j in joints if f"tau_{j}_Nm" in tr}
     ev.peak_tau_all = {j: float(np.max(np.abs(v))) if len(v) else float("nan") for j, v in taus.items()}
+    ev.peak_qdot_all = {j: float(np.max(np.abs(_col(tr, f"qdot_{j}_rad_s")))) if len(t) else float("nan")
+                        for j in joints if f"qdot_{j}_rad_s" in tr}
     takeoff_mask = np.zeros(len(t), bool)
     i = 1
     last_td = 0
@@ -180,7 +183,8 @@ class Stage:
 class RunEvaluation:
     hops: list                         # Hop per hop, from the first descent on
     peak_tau: dict                     # over the take-offs
-    peak_tau_all: dict                 # from the first descent to the end of the truth log
+    peak_tau_all: dict                 # from the first descent to the lowering's start
+    peak_qdot_all: dict                # |qdot|, the same span
     clock_offset_s: float
     bringup: Stage | None              # power-on to the first descent (move, reach, load, stand up)
     lowering: Stage | None             # the last stand's end to the end of the controller's log
@@ -238,5 +242,5 @@ def evaluate_run(log: dict | str, truth: dict | str, joints: tuple[str, ...]) ->
         stand_z = float(np.mean(z[m])) if np.any(m) else float("nan")
     after = t >= landings[-1] if landings else np.zeros(len(t), bool)
     fall = float(max(0.0, -np.min(zdot[after]))) if np.any(after) else float("nan")
-    return RunEvaluation(ev.hops, ev.peak_tau, ev.peak_tau_all, offset, bringup, lowering, stand_z, float(z[-1]),
+    return RunEvaluation(ev.hops, ev.peak_tau, ev.peak_tau_all, ev.peak_qdot_all, offset, bringup, lowering, stand_z, float(z[-1]),
                          fall, float(t[-1] - end))

@@ -76,6 +76,8 @@ def test_sweep_writes_rows_with_failures_as_results(two_workers):
     assert good["ok"] == "True" and good["reason"] == ""
     assert float(good["liftoff_speed_m_s"]) == pytest.approx(2.0, abs=0.2)
     assert float(good["apex_rise_m"]) > 0.1
+    # the whole run's peak speed: the push's (about 9 rad/s at the knee), not the bring-up's 0.6
+    assert 5.0 < float(good["peak_qdot_knee_rad_s"]) < 10.5
     # twice the model's weight: the bring-up's lift (up to 1.5 m g) never raises it off the rig,
     # and says so before any take-off against the rig
     assert heavy["ok"] == "False" and heavy["reason"].startswith("BringUpError: the body did not rise off the rig")
