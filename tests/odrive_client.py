@@ -35,7 +35,11 @@ async def _close_the_loop(bus, node: int, target_rev: float) -> dict:
             break
     await drv.set_axis_state("IDLE")
     states.append(drv.axis_state)
-    drv._running = False                                    # its reader thread ends at its next timeout
+    # its reader thread ends at its next receive timeout (1 s): wait for it while the loop still
+    # runs, or a frame it reads meanwhile goes to a closed loop ("coroutine 'Queue.put' was never
+    # awaited"). Not drv.stop(): that joins the thread inside the loop and sends IDLE again.
+    drv._running = False
+    await asyncio.to_thread(drv._recieve_thread.join, 3.0)
     return {"pos": pos, "states": states}
 
 
