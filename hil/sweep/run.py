@@ -152,8 +152,9 @@ def rig_release(truth: dict, ev, cfg: Config, frac: float) -> tuple[float, str]:
 def figures(ev, tau_error: dict, names) -> dict[str, float]:
     """The run's figures, units in their names: over the hops the lowest lift-off speed and apex
     rise (the hop that worked least) and the highest landing peak force; the standing height
-    after the last landing; the peak joint torques (take-off) and speeds (whole run: the
-    bring-up, the hops, the lowering); the tau_hat error (RMS over the run)."""
+    after the last landing; the peak joint torques of the take-offs and of the hops (from the
+    first descent to the lowering: the landings too, where the hip's is) and the peak speeds
+    (whole run: the bring-up, the hops, the lowering); the tau_hat error (RMS over the run)."""
     nan = math.nan
     hops = ev.hops
     grf = [h.landing_peak_grf for h in hops if h.landing_peak_grf is not None]
@@ -169,6 +170,7 @@ def figures(ev, tau_error: dict, names) -> dict[str, float]:
     for j in names:
         s = j.split("_")[0]
         f[f"peak_tau_{s}_Nm"] = ev.peak_tau.get(s, nan)
+        f[f"hops_peak_tau_{s}_Nm"] = ev.peak_tau_all.get(s, nan)
         speeds = [st.peak_qdot_rad_s.get(s, nan) for st in stages] + [ev.peak_qdot_all.get(s, nan)]
         f[f"peak_qdot_{s}_rad_s"] = max((v for v in speeds if not math.isnan(v)), default=nan)
         f[f"tau_hat_rms_{s}_Nm"] = tau_error[j]["all"]["rms_Nm"]

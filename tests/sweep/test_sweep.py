@@ -78,6 +78,9 @@ def test_sweep_writes_rows_with_failures_as_results(two_workers):
     assert float(good["apex_rise_m"]) > 0.1
     # the whole run's peak speed: the push's (about 9 rad/s at the knee), not the bring-up's 0.6
     assert 5.0 < float(good["peak_qdot_knee_rad_s"]) < 10.5
+    # the hip's peak is at the landing (tens of N*m), its take-off's about 20
+    assert float(good["hops_peak_tau_hip_Nm"]) > 2 * float(good["peak_tau_hip_Nm"])
+    assert float(good["hops_peak_tau_knee_Nm"]) >= float(good["peak_tau_knee_Nm"])
     # twice the model's weight: the bring-up's lift (up to 1.5 m g) never raises it off the rig,
     # and says so before any take-off against the rig
     assert heavy["ok"] == "False" and heavy["reason"].startswith("BringUpError: the body did not rise off the rig")
