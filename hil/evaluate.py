@@ -43,8 +43,8 @@ class Hop:
 class Evaluation:
     hops: list = field(default_factory=list)
     peak_tau: dict = field(default_factory=dict)        # over the take-offs (stance before lift-off)
-    peak_tau_all: dict = field(default_factory=dict)    # over the whole run
-    peak_qdot_all: dict = field(default_factory=dict)   # |qdot|, over the whole run
+    peak_tau_all: dict = field(default_factory=dict)    # over the log, or [t_from_s, t_to_s]
+    peak_qdot_all: dict = field(default_factory=dict)   # |qdot|, the same span
     final_z: float = float("nan")
 
     def as_dict(self) -> dict:
