@@ -18,8 +18,6 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from drivers.safety import SafetyConfig
-
 
 def config_dir(package: Path = Path(__file__).resolve().parent) -> Path:
     """The configs: config/ of the source tree the package lies in, else the copy a wheel
@@ -166,6 +164,8 @@ class Control(_Table):
     rate_Hz: PositiveFloat = 1000.0
     reply_timeout_s: PositiveFloat = 0.0008
     watchdog_cycles: Annotated[int, Field(ge=1)] = 10
+    reply_loss_window_cycles: Annotated[int, Field(ge=1)] = 200           # hil.run.LinkMonitor ...
+    max_reply_loss_fraction: Annotated[float, Field(gt=0, le=0.5)] = 0.10  # ... stops above this share
     max_overrun_cycles: Annotated[int, Field(ge=1)] = 20
     safe_stop_damp_s: Annotated[float, Field(ge=0, le=30)] = 5.5   # bench/bench_safe_stop.py
 

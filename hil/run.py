@@ -23,11 +23,12 @@ Faults, and what detects them (the fault matrix, hil.faults, measures each one o
                             runs the bus with strict limits, see below), NaN / inf (EncodeError)
   this loop (LinkMonitor)   replies that arrive but too late to be fresh for watchdog_cycles
                             cycles in a row (a late reply resets the drivers' watchdog), and a
-                            reply loss above MAX_LOSS_FRACTION over the last LOSS_WINDOW_CYCLES
-                            cycles (LinkFault). Below that, lost replies are ridden through: the
-                            joint keeps its last reading for that cycle, the Kalman filter
-                            predicts tau_hat without a measurement, and the loss is counted
-                            (telemetry `missing`, summary `replies_lost`).
+                            reply loss above control.max_reply_loss_fraction over the last
+                            control.reply_loss_window_cycles cycles (LinkFault). Below that, lost
+                            replies are ridden through: the joint keeps its last reading for
+                            that cycle, the Kalman filter predicts tau_hat without a
+                            measurement, and the loss is counted (telemetry `missing`, summary
+                            `replies_lost`).
   the controller            no lift-off (HopFault); any exception
   the process               SIGINT (KeyboardInterrupt), SIGTERM (drivers.safety.Terminated)
 
@@ -54,7 +55,7 @@ from drivers.bus import MotorBus
 from drivers.errors import WatchdogFault
 from drivers.motor import JointCommand
 from drivers.safety import SafetyConfig
-from hil.config import G, Config
+from hil.config import G, Config, Control
 from hil.control import LegCommand, LegData
 from hil.estimation import driver_law_torque, kalman_from_config, measured
 from hil.hop import HopController, HopFault, controller_from_config
@@ -64,10 +65,11 @@ from hil.sequence import sequence_from_config
 from hil.telemetry import open_writer
 
 LOCKSTEP_REPLY_TIMEOUT_S = 2.0   # lockstep: wait for the emulator, however loaded the machine
-LOSS_WINDOW_CYCLES = 200         # reply loss is judged over this many cycles (0.2 s at 1 kHz) ...
-MAX_LOSS_FRACTION = 0.10         # ... and stops the hop above this share of the replies: 5 % loss
-                                 # is ridden through (4.6 standard deviations below the limit over
-                                 # 400 replies), 20 % stops it after about 100 cycles
+# Reply loss is judged over this many cycles (0.2 s at 1 kHz) and stops the hop above this share of
+# the replies: 5 % loss is ridden through (4.6 standard deviations below the limit over 400
+# replies), 20 % stops it after about 100 cycles. Config keys (control.*); these are their defaults.
+LOSS_WINDOW_CYCLES = Control.model_fields["reply_loss_window_cycles"].default
+MAX_LOSS_FRACTION = Control.model_fields["max_reply_loss_fraction"].default
 
 # fault_hook(cycle, t_s, cmd) -> cmd: see run_hop
 FaultHook = Callable[[int, float, LegCommand], LegCommand]
@@ -222,7 +224,8 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     else:
         timeout = LOCKSTEP_REPLY_TIMEOUT_S if lockstep else cfg.control.reply_timeout_s
     names = [j.name for j in cfg.joints]
-    links = LinkMonitor(names, cfg.control.watchdog_cycles)
+    links = LinkMonitor(names, cfg.control.watchdog_cycles, window=cfg.control.reply_loss_window_cycles,
+                        max_fraction=cfg.control.max_reply_loss_fraction)
     tel = telemetry if telemetry is not None else (
         open_writer(log_path, names, decimate=decimate) if log_path else None)   # CSV, or MCAP for .mcap
     clock = Clock(period, lockstep=lockstep)

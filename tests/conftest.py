@@ -16,8 +16,18 @@ SHORT_HOLD_S = 0.05   # a safe-stop hold for tests of the hop, not of the hold (
 # CPUs with the controller and whatever else runs, and go without CPU for 10-15 ms at times
 # (measured: its own loop that late, `hil demo --realtime` prints it); a real drive is its own
 # MCU and never does. These tests are of the run's path, not of the watchdog (the fault matrix
-# measures that, in lockstep and on the bus), so they give the drives 40 ms, not 10.
+# measures that, in lockstep and on the bus), so they give the drives 40 ms, not 10, and let a
+# window of the link monitor lose a quarter of its replies, not a tenth: one such stall of 21 ms
+# is 42 of a 200-cycle window's 400 (a fresh-clone CI run stopped on it, the emulator's replies
+# 29 ms late), one of 40 ms is 80.
 RT_WATCHDOG_CYCLES = 40
+RT_MAX_REPLY_LOSS = 0.25
+
+
+def write_realtime_variant(directory: Path, **values: str) -> Path:
+    """write_leg_variant with the real-time runs' watchdog and reply-loss limit (see above)."""
+    return write_leg_variant(directory, watchdog_cycles=str(RT_WATCHDOG_CYCLES),
+                             max_reply_loss_fraction=str(RT_MAX_REPLY_LOSS), **values)
 
 
 def write_leg_variant(directory: Path, **values: str) -> Path:
@@ -48,12 +58,12 @@ def short_hold_leg(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def realtime_leg(tmp_path_factory) -> Path:
-    """config/leg.toml with control.watchdog_cycles = RT_WATCHDOG_CYCLES (see above)."""
-    return write_leg_variant(tmp_path_factory.mktemp("leg-rt"), watchdog_cycles=str(RT_WATCHDOG_CYCLES))
+    """config/leg.toml with the real-time runs' control.watchdog_cycles and
+    control.max_reply_loss_fraction (see above)."""
+    return write_realtime_variant(tmp_path_factory.mktemp("leg-rt"))
 
 
 @pytest.fixture(scope="session")
 def realtime_short_hold_leg(tmp_path_factory) -> Path:
     """realtime_leg with the short safe-stop hold."""
-    return write_leg_variant(tmp_path_factory.mktemp("leg-rt-hold"), watchdog_cycles=str(RT_WATCHDOG_CYCLES),
-                             safe_stop_damp_s=str(SHORT_HOLD_S))
+    return write_realtime_variant(tmp_path_factory.mktemp("leg-rt-hold"), safe_stop_damp_s=str(SHORT_HOLD_S))

@@ -175,6 +175,27 @@ def test_five_percent_loss_rides_twenty_percent_stops():
     assert 60 <= k <= 200
 
 
+def test_the_loss_limit_and_window_are_the_monitors_own():
+    # one stall of 21 cycles, both joints silent: 42 of a 200-cycle window's 400 replies
+    for max_fraction, trips in ((0.10, True), (0.25, False)):
+        mon = LinkMonitor(["a", "b"], stale_cycles=40, max_fraction=max_fraction)
+        for _ in range(300):
+            mon.update([True, True])
+        stall = [[False, False]] * 21 + [[True, True]] * 300
+        if trips:
+            with pytest.raises(LinkFault, match="42 of the last 400 replies lost"):
+                for new in stall:
+                    mon.update(new)
+        else:
+            for new in stall:
+                mon.update(new)
+            assert mon.peak_in_window == 42 and mon.lost == 42
+    mon = LinkMonitor(["a", "b"], stale_cycles=40, window=50)
+    with pytest.raises(LinkFault, match="of the last 100 replies lost"):     # 10 % of 100
+        for _ in range(6):
+            mon.update([False, False])
+
+
 def test_a_disable_re_sent_is_fine_and_a_silent_motor_is_seen_unacknowledged():
     bus = Bus()
     bus.enable()

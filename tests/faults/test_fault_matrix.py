@@ -79,6 +79,18 @@ def test_20_percent_loss_stops_on_the_loss_window(results):
     assert 2 <= r.detected_after <= 200       # the 200-cycle window fills at about 100 cycles
 
 
+def test_the_loss_limit_is_the_configs(tmp_path):
+    # the same 20 % loss under control.max_reply_loss_fraction = 0.35: ridden through and counted
+    cfg = short_hold(load_config())
+    cfg = dataclasses.replace(cfg, control=cfg.control.model_copy(update={"max_reply_loss_fraction": 0.35}))
+    ride = dataclasses.replace(case("loss-20"), expect="ride", expect_fault=())
+    r = run_case(ride, cfg=cfg, workdir=tmp_path, emulator=emulated_leg)
+    assert r.ok, r.problems
+    assert r.outcome == "rode through" and r.hops_completed == 1
+    assert 0.10 < r.extra["peak_window_loss"] < 0.35
+    assert r.replies_lost == r.replies_lost_bus
+
+
 def test_bus_off_silent_emulator_is_the_watchdog(results):
     check_stop(result(results, "bus-off"), "WatchdogFault", WATCHDOG, unacknowledged=JOINTS)
 

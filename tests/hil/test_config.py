@@ -55,6 +55,12 @@ def test_wrong_type(cfg_dir):
     expect_error(cfg_dir / "leg.toml", r"hop\.h1_m", "number|float", "'low'")
 
 
+def test_reply_loss_limit_is_a_share(cfg_dir):
+    assert load_config().control.max_reply_loss_fraction == 0.10     # hil.run.MAX_LOSS_FRACTION's source
+    edit(cfg_dir / "leg.toml", "max_reply_loss_fraction = 0.10", "max_reply_loss_fraction = 0.8")
+    expect_error(cfg_dir / "leg.toml", r"control\.max_reply_loss_fraction", r"0\.5")
+
+
 def test_h1_not_below_h0(cfg_dir):
     edit(cfg_dir / "leg.toml", "h1_m = 0.46", "h1_m = 0.70")
     expect_error(cfg_dir / "leg.toml", r"hop", r"h1_m \(0\.7\) must be below h0_m")
