@@ -939,6 +939,11 @@ class MotorBus:
                     b.bus.shutdown()
                 except Exception as e:  # keep closing the others
                     self.close_errors.append(f"{b.channel}: shutdown failed: {e}")
+            # A bus and its motors refer to each other: without this, a closed MotorBus (and the
+            # transport it holds: a sweep's in-process emulator, its logs) is freed only by a full
+            # garbage collection, which a sweep's worker seldom runs (hil.loop.gc_paused).
+            for m in self._motors:
+                m.bus = None
         for text in self.close_errors:
             log.error("MotorBus.close: %s", text)
 

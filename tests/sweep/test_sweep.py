@@ -150,3 +150,31 @@ def test_ctrl_c_stops_the_workers_and_keeps_the_finished_runs(tmp_path):
     rows = read_csv(out / "results.csv")
     assert 1 <= len(rows) < 6 and [int(r["run"]) for r in rows] == sorted(int(r["run"]) for r in rows)
     assert json.loads((out / "summary.json").read_text())["interrupted"] is True
+
+
+def test_a_run_leaves_no_reference_cycles():
+    # A run's emulator, its Pinocchio model and its logs (about 8 MB) went free only in a full
+    # garbage collection, which a sweep's worker seldom runs (the loop pauses the collector,
+    # hil.loop.gc_paused): a worker grew 175 -> 276 MB over 20 runs. A closed MotorBus now lets
+    # go of its buses, so reference counting frees the run the moment it ends.
+    import collections
+    import gc
+
+    from hil.config import load_config
+    from hil.sweep.run import run_config, simulate
+
+    cfg = run_config(load_config(LEG), {}, seed=1, emulator=InProcess)
+    simulate(cfg, hops=1, emulator=InProcess)   # a worker's first: the hop plan's memoised durations
+    gc.collect()
+    gc.set_debug(gc.DEBUG_SAVEALL)
+    try:
+        res, tel, truth = simulate(cfg, hops=1, emulator=InProcess)
+        assert res.error is None and res.summary["hops_completed"] == 1
+        del res, tel, truth
+        gc.collect()
+        left = collections.Counter(type(o).__qualname__ for o in gc.garbage
+                                   if type(o).__module__.split(".")[0] in ("hil", "drivers", "sim_backend"))
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+    assert not left, f"a run left these in reference cycles: {dict(left)}"
