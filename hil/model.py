@@ -280,6 +280,19 @@ def gravity_closed_form(leg: LegModel, tol: float = 1e-9) -> tuple[float, float,
 
 # --- loading ---------------------------------------------------------------------------------
 
+def _q_index(model, cfg: "Config", name: str, key: str) -> int:
+    """The q index of 1-coordinate joint ``name`` of ``model`` (a config error names ``key``).
+    Not a closure in load_model: a compiled closure's scope and its function refer to each other,
+    so each model loaded stayed until a full garbage collection."""
+    if not model.existJointName(name):
+        known = ", ".join(n for n in model.names[1:])
+        raise ModelError(f"{key}: no movable joint {name!r} in {cfg.urdf_path.name} (has: {known})")
+    j = model.joints[model.getJointId(name)]
+    if j.nq != 1:
+        raise ModelError(f"{key}: joint {name!r} has {j.nq} coordinates, expected 1")
+    return j.idx_q
+
+
 def load_model(cfg: "Config", urdf_xml: str | None = None) -> LegModel:
     """Build the LegModel from the config's URDF (or ``urdf_xml``: the emulator's own leg),
     locked joints and joint map."""
@@ -295,18 +308,9 @@ def load_model(cfg: "Config", urdf_xml: str | None = None) -> LegModel:
         lock.append(full.getJointId(name))
     model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
 
-    def idx(name: str, key: str) -> int:
-        if not model.existJointName(name):
-            known = ", ".join(n for n in model.names[1:])
-            raise ModelError(f"{key}: no movable joint {name!r} in {cfg.urdf_path.name} (has: {known})")
-        j = model.joints[model.getJointId(name)]
-        if j.nq != 1:
-            raise ModelError(f"{key}: joint {name!r} has {j.nq} coordinates, expected 1")
-        return j.idx_q
-
     names = cfg.joint_names
-    q_index = tuple(idx(n, f"joints[{i}].name") for i, n in enumerate(names))
-    body_index = idx(cfg.robot.body_joint, "robot.body_joint") if cfg.robot.body_joint else None
+    q_index = tuple(_q_index(model, cfg, n, f"joints[{i}].name") for i, n in enumerate(names))
+    body_index = _q_index(model, cfg, cfg.robot.body_joint, "robot.body_joint") if cfg.robot.body_joint else None
     expected = len(names) + (1 if body_index is not None else 0)
     if model.nq != expected:
         extra = [n for n in model.names[1:] if n not in names and n != cfg.robot.body_joint]
