@@ -4,8 +4,8 @@ codecs the emulator shares (server side).  Depends on no other package of ours.
 Modules (each documents its final API in its docstring):
 
     drivers.errors               DriverError tree: FrameError, EncodeError, ProtocolNotFound,
-                                 SafetyFault (SoftLimitFault, LimitFault, WatchdogFault,
-                                 MotorErrorFault, BusFault)
+                                 SafetyFault (SoftLimitFault, OverspeedFault, LimitFault,
+                                 WatchdogFault, MotorErrorFault, BusFault)
     drivers.protocols            get_protocol(name) registry ("mit", "odrive"; plugins via the
                                  "hil.protocols" entry-point group), register_protocol
     drivers.protocols.base       Frame, MotorReading, Protocol (the adapter ABC)

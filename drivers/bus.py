@@ -135,7 +135,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import can
 
-from drivers.errors import (BusFault, DriverError, MotorErrorFault, SafetyFault,
+from drivers.errors import (BusFault, DriverError, MotorErrorFault, OverspeedFault, SafetyFault,
                             SoftLimitFault, WatchdogFault)
 from drivers.motor import JointCommand, JointMap, JointState, MotorSpec
 from drivers.protocols import get_protocol
@@ -726,6 +726,7 @@ class MotorBus:
         damp: list[_Motor] = []
         wd = self.safety.watchdog_cycles
         soft = self.safety.soft_limits and check
+        over = self.safety.overspeed_tolerance if check else 0.0
         states = []
         for m in self._motors:
             st = m.stats
@@ -753,6 +754,11 @@ class MotorBus:
                 if soft and not lim.q_min_rad <= q <= lim.q_max_rad:
                     faults.append(SoftLimitFault(
                         f"q = {q:.4f} rad outside [{lim.q_min_rad}, {lim.q_max_rad}]", m.joint))
+                    damp.append(m)
+                elif over and not -over * lim.qdot_max_rad_s <= qdot <= over * lim.qdot_max_rad_s:
+                    faults.append(OverspeedFault(
+                        f"qdot = {qdot:.3f} rad/s beyond +-{over * lim.qdot_max_rad_s:.3f} "
+                        f"({over:g} x qdot_max_rad_s {lim.qdot_max_rad_s})", m.joint))
                     damp.append(m)
                 elif r.fault:
                     faults.append(MotorErrorFault(

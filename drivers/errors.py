@@ -82,6 +82,13 @@ class SoftLimitFault(SafetyFault):
     kind = "soft-limit"
 
 
+class OverspeedFault(SafetyFault):
+    """A measured joint speed is beyond qdot_max_rad_s times SafetyConfig.overspeed_tolerance
+    (a drive's overspeed trip, as ODrive's vel_limit * vel_limit_tolerance)."""
+
+    kind = "overspeed"
+
+
 class LimitFault(SafetyFault):
     """A command is outside the joint limits and the bus is in strict mode
     (``SafetyConfig.strict_limits``); by default such values are clamped."""

@@ -9,7 +9,9 @@ On by default.  ``drivers.bus.MotorBus`` applies them; nothing here does I/O.
   ``SafetyConfig.strict_limits`` a value beyond a limit raises ``LimitFault``
   instead.  NaN / inf raises ``EncodeError`` (never clamped, never sent).
 * Soft limits: a measured q outside [q_min, q_max] on an enabled joint
-  switches that joint to damping and raises ``SoftLimitFault``.
+  switches that joint to damping and raises ``SoftLimitFault``; a measured
+  |qdot| beyond ``overspeed_tolerance`` * qdot_max the same, with
+  ``OverspeedFault`` (0: not checked).
 * Host watchdog: a motor that has not replied for ``watchdog_cycles``
   consecutive cycles raises ``WatchdogFault``.  Firmware timeouts are not
   trusted (many ship disabled; the one that exists makes the motor limp).
@@ -31,7 +33,7 @@ Public API::
         soft_limits=True, error_frames_fatal=True, damp_hold_s=0.05,
         zero_settle_s=1.0, zero_tolerance_rad=0.05, enable_retries=3,
         send_timeout_s=0.005, damp_resend_s=0.01, stop_ack_timeout_s=0.25,
-        stop_attempts=3)
+        stop_attempts=3, overspeed_tolerance=1.2)
     class Terminated(SystemExit)      raised by the SIGTERM handler; .signum;
                                       exit code 128 + signum when uncaught
     shutdown_signals(signals=(SIGINT, SIGTERM)) -> context manager
@@ -74,6 +76,7 @@ class SafetyConfig:
     damp_resend_s: float = 0.01         # shorter than any drive's command timeout
     stop_ack_timeout_s: float = 0.25    # > an ODrive heartbeat period (0.1 s by default)
     stop_attempts: int = 3
+    overspeed_tolerance: float = 1.2    # x qdot_max (ODrive's vel_limit_tolerance default); 0: off
 
     def __post_init__(self) -> None:
         if int(self.watchdog_cycles) < 1:
@@ -89,6 +92,9 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.enable_retries must be >= 1")
         if int(self.stop_attempts) < 1:
             raise ValueError("SafetyConfig.stop_attempts must be >= 1")
+        o = self.overspeed_tolerance
+        if not (isinstance(o, (int, float)) and (o == 0 or 1 <= o < math.inf)):
+            raise ValueError(f"SafetyConfig.overspeed_tolerance must be 0 (off) or a finite number >= 1, got {o!r}")
 
 
 class Terminated(SystemExit):

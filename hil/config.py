@@ -168,11 +168,15 @@ class Control(_Table):
     max_reply_loss_fraction: Annotated[float, Field(gt=0, le=0.5)] = 0.10  # ... stops above this share
     max_overrun_cycles: Annotated[int, Field(ge=1)] = 20
     safe_stop_damp_s: Annotated[float, Field(ge=0, le=30)] = 5.5   # bench/bench_safe_stop.py
+    overspeed_tolerance: Annotated[float, Field(ge=0)] = 1.2   # drivers.safety.SafetyConfig's
 
     @model_validator(mode="after")
     def _timeout(self) -> "Control":
         if self.reply_timeout_s >= 1.0 / self.rate_Hz:
             raise ValueError(f"reply_timeout_s ({self.reply_timeout_s}) must be shorter than the period 1/rate_Hz")
+        if 0 < self.overspeed_tolerance < 1:
+            raise ValueError(f"overspeed_tolerance ({self.overspeed_tolerance}) must be 0 (off) or >= 1: "
+                             f"below 1 a joint trips inside its own qdot_max_rad_s")
         return self
 
 

@@ -96,13 +96,13 @@ class Case:
     faults: tuple[str, ...] = ()            # the emulator's --fault specs
     hook: str | None = None                 # injected into the controller: raise, limit,
                                             # sigint, sigterm, error-frame (the tap sends one)
-    soft_limit: tuple[str, str, float] | None = None  # (joint, q_min_rad|q_max_rad, value): the
-                                            # controller's config variant
+    soft_limit: tuple[str, str, float] | None = None  # (joint, q_min_rad|q_max_rad|
+                                            # qdot_max_rad_s, value): the controller's config variant
     expect: str = "stop"                    # "stop", "ride" (through, counted) or "any"
                                             # (what happens is documented, either is checked)
     expect_fault: tuple[str, ...] = ()      # the exception class names accepted
     onset: str = "reply"                    # how the fault shows: reply (missing), error,
-                                            # soft-limit, injected, action (vcan: when the test
+                                            # soft-limit, overspeed, injected, action (vcan: when the test
                                             # acted), silence (the last cycle seen on the bus)
     transport: str = "virtual"              # "virtual" (in-process) or "vcan" (processes)
     action: str | None = None               # vcan: link-down, kill-emulator, sigint, sigterm
@@ -139,6 +139,11 @@ CASES: tuple[Case, ...] = (
     Case("soft-limit", "soft-limit crossing (knee q_min 0.80 rad, crossed at lift-off)",
          soft_limit=("knee", "q_min_rad", 0.80), expect_fault=("SoftLimitFault",),
          onset="soft-limit"),
+    Case("overspeed", "measured joint speed beyond 1.2 x qdot_max (knee qdot_max 6 rad/s)",
+         soft_limit=("knee", "qdot_max_rad_s", 6.0), expect_fault=("OverspeedFault",),
+         onset="overspeed",
+         note="a drive's overspeed trip (ODrive: vel_limit x vel_limit_tolerance), on the host: "
+              "control.overspeed_tolerance"),
     Case("exception", "exception inside the controller", hook="raise",
          expect_fault=("RuntimeError",), onset="injected"),
     Case("limit", "command outside the limits (knee t_ff 1.5 x tau_max)", hook="limit",
@@ -438,11 +443,22 @@ class BusTrace:
                 return r.index
         return None
 
-    def first_outside(self, limits: dict[str, tuple[float, float]]) -> int | None:
+    def first_outside(self, limits: dict[str, tuple[float, float, float]]) -> int | None:
         for r in self.loop_rounds():
             for j, reps in r.replies.items():
-                lo, hi = limits[j]
+                lo, hi = limits[j][:2]
                 if any(not lo <= self.q_joint(j, rep) <= hi for rep in reps):
+                    return r.index
+        return None
+
+    def first_overspeed(self, limits: dict[str, tuple[float, float, float]]) -> int | None:
+        """The first round with a reply whose joint speed is beyond the joint's trip speed
+        (``limits[joint][2]``)."""
+        for r in self.loop_rounds():
+            for j, reps in r.replies.items():
+                trip = limits[j][2]
+                if any(abs(self.jmap[j].to_joint(rep.p_rad, rep.v_rad_s, rep.t_Nm)[1]) > trip
+                       for rep in reps):
                     return r.index
         return None
 
@@ -544,7 +560,7 @@ def _fault_row(log: dict) -> tuple[int | None, str | None]:
 
 
 def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summary: dict | None,
-             log_path: Path, limits: dict[str, tuple[float, float]], injected_cycle: int | None,
+             log_path: Path, limits: dict[str, tuple[float, float, float]], injected_cycle: int | None,
              result: CaseResult, fault_from_cycle: int = 1) -> CaseResult:
     """Fill `result` from the tap's frames, the telemetry and the summary; every check that
     fails is appended to result.problems (an empty list: the row holds)."""
@@ -634,6 +650,9 @@ def evaluate(c: Case, frames: Sequence[Seen], specs: Sequence[MotorSpec], summar
             onset = None if r is None else trace.cycle_of(r)
         elif c.onset == "soft-limit":
             r = trace.first_outside(limits)
+            onset = None if r is None else trace.cycle_of(r)
+        elif c.onset == "overspeed":
+            r = trace.first_overspeed(limits)
             onset = None if r is None else trace.cycle_of(r)
         elif c.onset in ("injected", "action"):
             onset = injected_cycle
@@ -734,8 +753,11 @@ def _controller_config(cfg, c: Case):
     return dataclasses.replace(cfg, joints=tuple(joints))
 
 
-def _limits(cfg) -> dict[str, tuple[float, float]]:
-    return {j.name: (j.q_min_rad, j.q_max_rad) for j in cfg.joints}
+def _limits(cfg) -> dict[str, tuple[float, float, float]]:
+    """Per joint: the soft limits q_min, q_max and the speed an OverspeedFault trips at."""
+    over = cfg.control.overspeed_tolerance
+    return {j.name: (j.q_min_rad, j.q_max_rad, over * j.qdot_max_rad_s if over else math.inf)
+            for j in cfg.joints}
 
 
 def _hook(c: Case, cfg, tap: BusTap, fired: dict) -> Callable | None:

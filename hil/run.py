@@ -18,7 +18,9 @@ Faults, and what detects them (the fault matrix, hil.faults, measures each one o
 
   drivers (MotorBus.cycle)  no reply for watchdog_cycles cycles (WatchdogFault), a motor error
                             code (MotorErrorFault), a measured q outside the soft limits
-                            (SoftLimitFault), CAN error frames / bus-off / failed send or receive
+                            (SoftLimitFault), a measured |qdot| beyond control.overspeed_tolerance
+                            x qdot_max_rad_s (OverspeedFault), CAN error frames / bus-off /
+                            failed send or receive
                             (BusFault), a command outside the joint limits (LimitFault: the hop
                             runs the bus with strict limits, see below), NaN / inf (EncodeError)
   this loop (LinkMonitor)   replies that arrive but too late to be fresh for watchdog_cycles
@@ -216,7 +218,8 @@ def run_hop(cfg: Config, *, interface: str | None = None, channel_map: dict | No
     specs = cfg.motor_specs(channel_map)
     max_overruns = cfg.control.max_overrun_cycles
     safety = SafetyConfig(watchdog_cycles=cfg.control.watchdog_cycles, strict_limits=strict_limits,
-                          damp_hold_s=cfg.control.safe_stop_damp_s)
+                          damp_hold_s=cfg.control.safe_stop_damp_s,
+                          overspeed_tolerance=cfg.control.overspeed_tolerance)
     if reply_timeout_s is not None:
         if not (isinstance(reply_timeout_s, (int, float)) and 0 < reply_timeout_s < math.inf):
             raise ValueError(f"reply_timeout_s must be a positive number of seconds, got {reply_timeout_s!r}")

@@ -240,7 +240,8 @@ def open_bus(st: Setup, specs: Sequence, timeout_s: float = DEFAULT_TIMEOUT_S, *
     from drivers.safety import SafetyConfig
 
     safety = kw.pop("safety", None) or SafetyConfig(
-        watchdog_cycles=st.cfg.control.watchdog_cycles)
+        watchdog_cycles=st.cfg.control.watchdog_cycles,
+        overspeed_tolerance=st.cfg.control.overspeed_tolerance)
     return MotorBus(list(specs), interface=st.interface, bitrate=st.bitrate,
                     reply_timeout_s=timeout_s, safety=safety, **kw)
 

@@ -15,7 +15,7 @@ from can.interfaces.virtual import VirtualBus
 from drivers_helpers import AK80_9, limits, mit_spec, odrive_spec, unique_channel
 from drivers.bus import MotorBus, add_bus_arguments, channel_map, describe_error_frame
 from drivers.errors import (BusFault, DriverError, EncodeError, LimitFault, MotorErrorFault,
-                            SafetyFault, SoftLimitFault, WatchdogFault)
+                            OverspeedFault, SafetyFault, SoftLimitFault, WatchdogFault)
 from drivers.motor import JointCommand
 from drivers.protocols import mit, odrive
 from drivers.safety import SafetyConfig, Terminated, shutdown_signals
@@ -313,6 +313,34 @@ def test_crossing_a_soft_limit_damps_that_joint_and_raises(peers, channel):
         mb.cycle([hold(), hold()])  # ...and kept: the joint gets damping, not the command
         assert is_damping(decoded(peer, 1)[-1])
         assert not is_damping(decoded(peer, 2)[-1])
+
+
+def test_a_measured_speed_beyond_the_overspeed_tolerance_damps_that_joint_and_raises(peers, channel):
+    # qdot_max 20 rad/s (drivers_helpers.limits), the default tolerance 1.2: the trip is 24 rad/s
+    peer, mb = make(peers, channel)
+    with mb:
+        mb.enable()
+        peer.mit[2].v_rad_s = -23.0                 # beyond qdot_max, within the tolerance
+        mb.cycle([hold(), hold()])
+        peer.mit[2].v_rad_s = -26.0                 # (the reply's 12 bits: -25.99)
+        with pytest.raises(OverspeedFault, match=r"qdot = -2[56]\.\d+ rad/s beyond \+-24\.000 "
+                                                 r"\(1\.2 x qdot_max_rad_s 20\.0\)") as e:
+            mb.cycle([hold(), hold()])
+        assert e.value.joint == "j1" and e.value.kind == "overspeed"
+        assert mb.modes == {"j0": "enabled", "j1": "damping"}
+    assert_safe_stop(peer, 2)
+
+
+def test_the_overspeed_check_is_off_at_zero_and_refuses_a_tolerance_below_one(peers, channel):
+    peer, mb = make(peers, channel, safety=SafetyConfig(damp_hold_s=0.02, watchdog_cycles=3,
+                                                        zero_settle_s=0.05, overspeed_tolerance=0))
+    with mb:
+        mb.enable()
+        peer.mit[1].v_rad_s = 45.0
+        mb.cycle([hold(), hold()])
+        assert set(mb.modes.values()) == {"enabled"}
+    with pytest.raises(ValueError, match="overspeed_tolerance must be 0 .off. or a finite number >= 1"):
+        SafetyConfig(overspeed_tolerance=0.9)
 
 
 def test_motor_error_code_is_a_fault(peers, channel):

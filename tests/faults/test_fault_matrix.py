@@ -57,7 +57,7 @@ def check_stop(r, kind: str, detected_after: int | None = None, unacknowledged=(
 
 def test_every_in_process_case_is_a_test():
     assert set(IN_PROCESS) == {"loss-1", "loss-5", "loss-20", "delay-20ms", "delay-5ms", "bus-off", "error-frame",
-                               "overtemp", "soft-limit", "exception", "limit", "sigint", "sigterm"}
+                               "overtemp", "soft-limit", "overspeed", "exception", "limit", "sigint", "sigterm"}
 
 
 @pytest.mark.parametrize("key", ["loss-1", "loss-5"])
@@ -142,6 +142,15 @@ def test_soft_limit_crossing(results):
     r = result(results, "soft-limit")
     check_stop(r, "SoftLimitFault", 1)
     assert "knee" in r.detected_by and "0.8" in r.detected_by
+
+
+def test_overspeed(results):
+    # the knee's qdot_max lowered to 6 rad/s: the hop's knee passes 1.2 x 6 = 7.2 rad/s; the
+    # onset is the tap's first reply beyond it, decoded from the bus, and the reply's own cycle
+    # stops the run
+    r = result(results, "overspeed")
+    check_stop(r, "OverspeedFault", 1)
+    assert "knee" in r.detected_by and "beyond +-7.200" in r.detected_by
 
 
 def test_exception_inside_the_controller(results):

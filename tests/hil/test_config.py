@@ -61,6 +61,12 @@ def test_reply_loss_limit_is_a_share(cfg_dir):
     expect_error(cfg_dir / "leg.toml", r"control\.max_reply_loss_fraction", r"0\.5")
 
 
+def test_overspeed_tolerance_below_one_is_refused(cfg_dir):
+    assert load_config().control.overspeed_tolerance == 1.2
+    edit(cfg_dir / "leg.toml", "overspeed_tolerance = 1.2", "overspeed_tolerance = 0.9")
+    expect_error(cfg_dir / "leg.toml", r"control", r"overspeed_tolerance \(0\.9\) must be 0 \(off\) or >= 1")
+
+
 def test_h1_not_below_h0(cfg_dir):
     edit(cfg_dir / "leg.toml", "h1_m = 0.46", "h1_m = 0.70")
     expect_error(cfg_dir / "leg.toml", r"hop", r"h1_m \(0\.7\) must be below h0_m")
