@@ -117,3 +117,13 @@ def test_the_drivers_tests_pass_on_the_wheels_compiled_modules(wheel_site):
     done = on_wheel(wheel_site, "pytest", "-q", "-p", "no:cacheprovider", "-m", "not vcan", "tests/drivers")
     assert done.returncode == 0, f"tests/drivers on the wheel:\n{done.stdout[-3000:]}{done.stderr[-2000:]}"
     assert re.search(r"\b\d{3} passed", done.stdout), done.stdout[-500:]
+
+
+def test_a_run_on_the_wheel_leaves_no_reference_cycles(wheel_site):
+    """tests/sweep's check that a run leaves nothing for the garbage collector, on the compiled
+    modules: a compiled closure keeps its scope and function in a cycle where the interpreter's
+    does not (hil.model.load_model's did, with a Pinocchio model in it)."""
+    done = on_wheel(wheel_site, "pytest", "-q", "-p", "no:cacheprovider",
+                    "tests/sweep/test_sweep.py::test_a_run_leaves_no_reference_cycles")
+    assert done.returncode == 0, f"on the wheel:\n{done.stdout[-3000:]}{done.stderr[-2000:]}"
+    assert re.search(r"\b1 passed", done.stdout), done.stdout[-500:]
