@@ -6,8 +6,9 @@ offline (hil.sweep.run.simulate: the real loop, the emulator through the codec, 
     .venv/bin/python bench/bench_touchdown.py [--runs N] [--speeds 0 0.3] [--spec SPEC.toml]
 
 Per setting, over the runs (min / median / max):
-  switch after contact  the landing phase's first tick less the truth's first contact after
-                        lift-off, ms (the telemetry's clock put on the truth's: align_offset_s)
+  switch after contact  the landing phase's first tick less the truth's touchdown (the hop's
+                        in hil.evaluate), ms (the telemetry's clock put on the truth's:
+                        align_offset_s)
   hip peak              |tau_hip| in the truth from 20 ms before that contact to 80 ms after, N*m
   landing peak          the truth's ground force peak of the landing (hil.evaluate's), N
 and, for the foot-speed criterion's margin, the foot's speed V_a,z (up, towards the hip) in the
@@ -49,10 +50,8 @@ def one(args) -> dict:
     if "flight" not in phase or "landing" not in phase:
         return {"fault": res.summary["fault"] or "no flight or no landing"}
     i_lo, i_sw = phase.index("flight"), phase.index("landing")
-    tt, contact = np.asarray(tr["t_s"]), np.asarray(tr["contact"])
-    j = int(np.searchsorted(tt, t[i_lo]))
-    j += int(np.argmax(contact[j:] == 0))          # off the ground
-    t_td = float(tt[j + int(np.argmax(contact[j:] == 1))])
+    t_td = ev.hops[0].touchdown_t                 # the truth's (hil.evaluate)
+    tt = np.asarray(tr["t_s"])
     near = (tt > t_td - 0.02) & (tt < t_td + 0.08)
     model = load_model(cfg)
     q = np.c_[col("q_a_hip_pitch"), col("q_a_knee")]

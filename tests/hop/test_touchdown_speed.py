@@ -5,7 +5,6 @@ phase starts sooner after the truth's contact, never before it (the leg's swing 
 not count), and the hop still lands and stands. bench/bench_touchdown.py measures it over 40
 plants."""
 
-import numpy as np
 import pytest
 
 from hil.config import ConfigError, load_config, with_values
@@ -16,7 +15,7 @@ from sim_backend.inprocess import InProcess
 
 
 def switch_after_contact_s(speed: float) -> tuple[float, object]:
-    """(the landing phase's first tick less the truth's first contact after lift-off, on the
+    """(the landing phase's first tick less the truth's touchdown (hil.evaluate's hop), on the
     truth's clock; the run's evaluation)."""
     cfg = run_config(load_config(), {"hop.touchdown_foot_speed_m_s": speed}, seed=1, emulator=InProcess)
     res, log, truth = simulate(cfg, hops=1, emulator=InProcess)
@@ -24,13 +23,8 @@ def switch_after_contact_s(speed: float) -> tuple[float, object]:
     ev = evaluate_run(log, truth, cfg.joint_names)
     rows = data_rows(log)
     phase = [log["phase"][i] for i in rows]
-    t = np.array([float(log["t_s"][i]) for i in rows]) + ev.clock_offset_s
-    t_lo, t_sw = t[phase.index("flight")], t[phase.index("landing")]
-    tt, contact = np.asarray(truth["t_s"]), np.asarray(truth["contact"])
-    j = int(np.searchsorted(tt, t_lo))
-    j += int(np.argmax(contact[j:] == 0))
-    t_td = tt[j + int(np.argmax(contact[j:] == 1))]
-    return float(t_sw - t_td), ev
+    t_sw = float(log["t_s"][rows[phase.index("landing")]]) + ev.clock_offset_s
+    return t_sw - ev.hops[0].touchdown_t, ev
 
 
 @pytest.fixture(scope="module")
