@@ -755,9 +755,9 @@ class MotorBus:
                     faults.append(SoftLimitFault(
                         f"q = {q:.4f} rad outside [{lim.q_min_rad}, {lim.q_max_rad}]", m.joint))
                     damp.append(m)
-                elif over and not -over * lim.qdot_max_rad_s <= qdot <= over * lim.qdot_max_rad_s:
+                elif over and not -(trip := over * lim.qdot_max_rad_s) <= qdot <= trip:
                     faults.append(OverspeedFault(
-                        f"qdot = {qdot:.3f} rad/s beyond +-{over * lim.qdot_max_rad_s:.3f} "
+                        f"qdot = {qdot:.3f} rad/s beyond +-{trip:.3f} "
                         f"({over:g} x qdot_max_rad_s {lim.qdot_max_rad_s})", m.joint))
                     damp.append(m)
                 elif r.fault:

@@ -174,10 +174,15 @@ class Control(_Table):
     def _timeout(self) -> "Control":
         if self.reply_timeout_s >= 1.0 / self.rate_Hz:
             raise ValueError(f"reply_timeout_s ({self.reply_timeout_s}) must be shorter than the period 1/rate_Hz")
-        if 0 < self.overspeed_tolerance < 1:
-            raise ValueError(f"overspeed_tolerance ({self.overspeed_tolerance}) must be 0 (off) or >= 1: "
-                             f"below 1 a joint trips inside its own qdot_max_rad_s")
         return self
+
+    @field_validator("overspeed_tolerance")
+    @classmethod
+    def _overspeed(cls, v: float) -> float:
+        if 0 < v < 1:
+            raise ValueError(f"overspeed_tolerance ({v}) must be 0 (off) or >= 1: "
+                             f"below 1 a joint trips inside its own qdot_max_rad_s")
+        return v
 
 
 Pair = Annotated[tuple[float, float], BeforeValidator(_array_to_tuple)]

@@ -428,6 +428,9 @@ class BusTrace:
     def q_joint(self, joint: str, r: mit.MitReply) -> float:
         return self.jmap[joint].to_joint(r.p_rad, r.v_rad_s, r.t_Nm)[0]
 
+    def qdot_joint(self, joint: str, r: mit.MitReply) -> float:
+        return self.jmap[joint].to_joint(r.p_rad, r.v_rad_s, r.t_Nm)[1]
+
     # onsets: the first loop round in which the fault shows
     def first_missing(self, from_cycle: int = 1) -> int | None:
         """From loop cycle ``from_cycle`` on (a reply a loaded machine missed before the fault
@@ -443,24 +446,21 @@ class BusTrace:
                 return r.index
         return None
 
-    def first_outside(self, limits: dict[str, tuple[float, float, float]]) -> int | None:
+    def _first_reply(self, bad: Callable[[str, mit.MitReply], bool]) -> int | None:
+        """The first loop round with a reply for which ``bad(joint, reply)``."""
         for r in self.loop_rounds():
             for j, reps in r.replies.items():
-                lo, hi = limits[j][:2]
-                if any(not lo <= self.q_joint(j, rep) <= hi for rep in reps):
+                if any(bad(j, rep) for rep in reps):
                     return r.index
         return None
 
+    def first_outside(self, limits: dict[str, tuple[float, float, float]]) -> int | None:
+        """A reply's q outside the joint's soft limits (``limits[joint][:2]``)."""
+        return self._first_reply(lambda j, rep: not limits[j][0] <= self.q_joint(j, rep) <= limits[j][1])
+
     def first_overspeed(self, limits: dict[str, tuple[float, float, float]]) -> int | None:
-        """The first round with a reply whose joint speed is beyond the joint's trip speed
-        (``limits[joint][2]``)."""
-        for r in self.loop_rounds():
-            for j, reps in r.replies.items():
-                trip = limits[j][2]
-                if any(abs(self.jmap[j].to_joint(rep.p_rad, rep.v_rad_s, rep.t_Nm)[1]) > trip
-                       for rep in reps):
-                    return r.index
-        return None
+        """A reply's |qdot| beyond the joint's trip speed (``limits[joint][2]``)."""
+        return self._first_reply(lambda j, rep: abs(self.qdot_joint(j, rep)) > limits[j][2])
 
     def cycle_at(self, ts: float) -> int | None:
         """The last loop cycle whose frames went out (by their own timestamps) before ts."""
